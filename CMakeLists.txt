@@ -1,0 +1,126 @@
+cmake_minimum_required(VERSION 3.16)
+project(transfusion_pose)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+endif()
+
+set(ROS_DEPS
+  roscpp nodelet pluginlib std_msgs sensor_msgs geometry_msgs visualization_msgs diagnostic_msgs
+  diagnostic_updater image_transport message_filters cv_bridge image_geometry
+  camera_calibration_parsers tf2 tf2_ros tf2_eigen tf2_geometry_msgs tf2_msgs)
+
+find_package(catkin REQUIRED COMPONENTS ${ROS_DEPS} message_generation)
+find_package(Eigen3 REQUIRED)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
+find_package(yaml-cpp REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(Torch REQUIRED)
+
+catkin_python_setup()
+
+add_message_files(FILES Keypoints2D.msg Skeleton3D.msg)
+generate_messages(DEPENDENCIES std_msgs sensor_msgs geometry_msgs)
+
+catkin_package(
+  INCLUDE_DIRS include
+  LIBRARIES transfusion_pose_core transfusion_pose_nodelets
+  CATKIN_DEPENDS ${ROS_DEPS} message_runtime
+  DEPENDS OpenCV)
+
+set(TP_WARNINGS -Wall -Wextra -Wpedantic)
+
+# ROS-free core: geometry, crops, GPE rays, epipolar field, network runner, decoding,
+# triangulation, skeleton, rig files, pipeline. Deliberately without catkin include dirs.
+file(GLOB TP_CORE_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/core/*.cpp)
+add_library(transfusion_pose_core ${TP_CORE_SOURCES})
+target_include_directories(transfusion_pose_core PUBLIC ${PROJECT_SOURCE_DIR}/include)
+target_include_directories(transfusion_pose_core SYSTEM PUBLIC ${EIGEN3_INCLUDE_DIR}
+                           ${OpenCV_INCLUDE_DIRS} ${TORCH_INCLUDE_DIRS})
+target_compile_options(transfusion_pose_core PRIVATE ${TP_WARNINGS})
+target_link_libraries(transfusion_pose_core ${OpenCV_LIBS} ${TORCH_LIBRARIES} yaml-cpp
+                      nlohmann_json::nlohmann_json)
+
+# Nodelets: thin ROS adapters over the core, one class per file.
+file(GLOB TP_NODELET_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/nodelets/*.cpp)
+if(TP_NODELET_SOURCES)
+  add_library(transfusion_pose_nodelets ${TP_NODELET_SOURCES})
+  target_include_directories(transfusion_pose_nodelets PUBLIC ${PROJECT_SOURCE_DIR}/include)
+  target_include_directories(transfusion_pose_nodelets SYSTEM PUBLIC ${catkin_INCLUDE_DIRS})
+  target_compile_options(transfusion_pose_nodelets PRIVATE ${TP_WARNINGS})
+  target_link_libraries(transfusion_pose_nodelets transfusion_pose_core ${catkin_LIBRARIES})
+  add_dependencies(transfusion_pose_nodelets ${PROJECT_NAME}_generate_messages_cpp
+                   ${catkin_EXPORTED_TARGETS})
+endif()
+
+# Command-line tools (offline_pipeline, benchmark_network, ...): one executable per file, in the
+# devel lib dir so `rosrun transfusion_pose <tool>` finds them.
+file(GLOB TP_TOOL_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/tools/*.cpp)
+foreach(tool_source ${TP_TOOL_SOURCES})
+  get_filename_component(tool ${tool_source} NAME_WE)
+  add_executable(${tool} ${tool_source})
+  target_compile_options(${tool} PRIVATE ${TP_WARNINGS})
+  target_compile_definitions(${tool} PRIVATE
+                             TRANSFUSION_POSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  target_link_libraries(${tool} transfusion_pose_core)
+  set_target_properties(${tool} PROPERTIES RUNTIME_OUTPUT_DIRECTORY
+                        ${CATKIN_DEVEL_PREFIX}/${CATKIN_PACKAGE_BIN_DESTINATION})
+  install(TARGETS ${tool} RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+endforeach()
+
+if(CATKIN_ENABLE_TESTING)
+  # gtests of the core, one per file.
+  file(GLOB TP_CORE_TESTS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/test/core/test_*.cpp)
+  foreach(test_source ${TP_CORE_TESTS})
+    get_filename_component(test_name ${test_source} NAME_WE)
+    catkin_add_gtest(${test_name} ${test_source})
+    if(TARGET ${test_name})
+      target_compile_options(${test_name} PRIVATE ${TP_WARNINGS})
+      target_compile_definitions(${test_name} PRIVATE
+                                 TRANSFUSION_POSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                 TRANSFUSION_POSE_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
+      target_link_libraries(${test_name} transfusion_pose_core)
+    endif()
+  endforeach()
+
+  # Python tests (pytest), one ctest per file; scripts/test.sh sources the devel space first.
+  file(GLOB TP_PY_TESTS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/test/python/test_*.py)
+  foreach(test_source ${TP_PY_TESTS})
+    get_filename_component(test_name ${test_source} NAME_WE)
+    add_test(NAME python_${test_name}
+             COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider
+                     --junitxml=${CATKIN_TEST_RESULTS_DIR}/${PROJECT_NAME}/pytest-${test_name}.xml
+                     ${test_source}
+             WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+    set_tests_properties(python_${test_name} PROPERTIES ENVIRONMENT
+      "MALLOC_MMAP_MAX_=0;MALLOC_TRIM_THRESHOLD_=4294967295;TRANSFUSION_POSE_BUILD_DIR=${CMAKE_BINARY_DIR}")
+  endforeach()
+
+  # rostests of the live graph.
+  find_package(rostest REQUIRED)
+  file(GLOB TP_ROSTESTS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/test/ros/*.test)
+  foreach(rostest_file ${TP_ROSTESTS})
+    add_rostest(${rostest_file} DEPENDENCIES transfusion_pose_nodelets)
+  endforeach()
+endif()
+
+install(TARGETS transfusion_pose_core
+        ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+        LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION})
+if(TARGET transfusion_pose_nodelets)
+  install(TARGETS transfusion_pose_nodelets
+          ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+          LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION})
+endif()
+install(DIRECTORY include/${PROJECT_NAME}/ DESTINATION ${CATKIN_PACKAGE_INCLUDE_DESTINATION})
+install(FILES nodelet_plugins.xml DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+install(DIRECTORY launch config DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+if(EXISTS ${PROJECT_SOURCE_DIR}/models)
+  install(DIRECTORY models DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+endif()
+file(GLOB TP_PY_SCRIPTS ${PROJECT_SOURCE_DIR}/scripts/*.py)
+if(TP_PY_SCRIPTS)
+  catkin_install_python(PROGRAMS ${TP_PY_SCRIPTS} DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+endif()

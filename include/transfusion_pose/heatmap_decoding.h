@@ -1,0 +1,25 @@
+// Heatmaps -> 2D joints in original-image pixels with a confidence, as the official decoding.
+#pragma once
+
+#include <vector>
+
+#include "transfusion_pose/crop.h"
+
+namespace transfusion_pose {
+
+struct Joint2D {
+  double x = 0.0;  // original (distorted) image pixels
+  double y = 0.0;
+  float confidence = 0.f;  // raw heatmap peak
+  bool valid = false;      // false when the peak is not positive
+};
+
+// heatmaps: channels x height x width, row-major. Official rule: argmax (first maximum), peak <= 0
+// -> invalid at (0,0) mapped; X = cx + (x - width/2) * side/width (same for y). subpixel: refine
+// the argmax by a quadratic fit of the peak's neighbours (off in the official code). Returns the
+// kNumJoints H36M joints through union_to_h36m. Throws std::invalid_argument on bad sizes/indices.
+std::vector<Joint2D> decodeHeatmaps(const float* heatmaps, int channels, int height, int width,
+                                    const Crop& crop, const std::vector<int>& union_to_h36m,
+                                    bool subpixel = false);
+
+}  // namespace transfusion_pose

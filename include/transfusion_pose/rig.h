@@ -1,0 +1,41 @@
+// The rig file: cameras (topics, frames, intrinsics, world_T_optical poses) and fusion pairs.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "transfusion_pose/camera_model.h"
+
+namespace transfusion_pose {
+
+// Errors name the file, the camera and the key.
+class RigError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct RigCamera {
+  std::string name, image_topic, camera_info_topic, frame_id;
+  CameraIntrinsics intrinsics;
+  Eigen::Isometry3d world_T_cam = Eigen::Isometry3d::Identity();
+  CameraModel model() const { return CameraModel(intrinsics, world_T_cam, name); }
+};
+
+struct Rig {
+  std::string world_frame = "world";
+  std::vector<RigCamera> cameras;
+  std::vector<std::pair<std::string, std::string>> pairs;
+  int index(const std::string& camera_name) const;  // -1 when absent
+  const RigCamera& camera(const std::string& camera_name) const;  // throws RigError
+};
+
+// Parses and validates a rig YAML (format in README). Intrinsics are a camera_calibration_parsers
+// YAML path relative to the rig file, or inline with the same keys.
+Rig loadRig(const std::string& path);
+// Parses a camera_calibration_parsers YAML file into intrinsics (throws RigError naming the file).
+CameraIntrinsics loadCalibrationYaml(const std::string& path);
+
+}  // namespace transfusion_pose

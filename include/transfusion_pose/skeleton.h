@@ -1,0 +1,30 @@
+// The H36M 17-joint skeleton TransFusion predicts, the 20-channel union layout of its heatmaps,
+// the limbs for drawing, and REP-155 (ROS4HRI) frame names for TF.
+#pragma once
+
+#include <array>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace transfusion_pose {
+
+constexpr int kNumJoints = 17;       // H36M "actual" joints, output order everywhere
+constexpr int kNumUnionJoints = 20;  // heatmap channels of the official model
+
+// root, rhip, rkne, rank, lhip, lkne, lank, belly, neck, nose, head, lsho, lelb, lwri, rsho, relb, rwri
+const std::array<std::string, kNumJoints>& jointNames();
+// Union channel of each H36M joint: {0,1,2,3,4,5,6,7,9,11,12,14,15,16,17,18,19}.
+const std::array<int, kNumJoints>& unionToH36m();
+// (parent, child) joint index pairs from the official body.py children lists.
+const std::vector<std::pair<int, int>>& limbs();
+// Index of a joint name, -1 when unknown.
+int jointIndex(const std::string& name);
+
+// REP-155 body root frame "body_<id>".
+std::string bodyFrameName(const std::string& body_id);
+// REP-155 frame of a joint, e.g. "l_wrist_<id>"; the root is "body_<id>", belly maps to REP-155's
+// "torso", and the joints REP-155 has no link for get "neck_<id>" / "nose_<id>".
+std::string jointFrameName(int joint, const std::string& body_id);
+
+}  // namespace transfusion_pose

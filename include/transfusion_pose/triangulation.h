@@ -1,0 +1,63 @@
+// Multi-view triangulation of the 2D joints: undistort, then DLT (Eigen SVD), with the official
+// confidence-threshold view rule or confidence weighting, and outlier-view rejection by
+// reprojection error.
+#pragma once
+
+#include <Eigen/Core>
+#include <vector>
+
+#include "transfusion_pose/camera_model.h"
+#include "transfusion_pose/heatmap_decoding.h"
+
+namespace transfusion_pose {
+
+struct TriangulationOptions {
+  enum class ViewRule {
+    kOfficial,  // views with conf > 0.85, threshold stepping down 0.05 until >= 2 views; equal weights
+    kWeighted   // every view with conf >= min_confidence, rows weighted by confidence
+  };
+  ViewRule rule = ViewRule::kWeighted;
+  double official_threshold = 0.85;
+  double official_step = 0.05;
+  double min_confidence = 0.05;
+  // After a first solve, drop the worst view while its reprojection error exceeds this (px) and
+  // more than min_views remain. <= 0 disables rejection.
+  double max_reprojection_error = 20.0;
+  int min_views = 2;
+};
+
+struct View2D {
+  const CameraModel* camera = nullptr;
+  std::vector<Joint2D> joints;  // kNumJoints, distorted pixels
+};
+
+struct TriangulatedJoint {
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();  // world, metres
+  float confidence = 0.f;          // mean confidence of the views used
+  int num_views = 0;
+  double reprojection_error = 0.0;  // mean over the views used, pixels
+  bool valid = false;
+};
+
+struct Skeleton3DEstimate {
+  std::vector<TriangulatedJoint> joints;  // kNumJoints
+  Eigen::Vector3d root = Eigen::Vector3d::Zero();
+  bool valid = false;  // root joint valid
+};
+
+// Plain (weighted) DLT on undistorted pixels. Needs >= 2 projections; throws std::invalid_argument.
+Eigen::Vector3d triangulateDlt(const std::vector<Eigen::Matrix<double, 3, 4>>& projections,
+                               const std::vector<Eigen::Vector2d>& undistorted_pixels,
+                               const std::vector<double>& weights);
+
+// One joint seen by several cameras (distorted pixels). Returns valid=false when fewer than
+// min_views views qualify.
+TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& cameras,
+                                   const std::vector<Joint2D>& observations,
+                                   const TriangulationOptions& options);
+
+// All joints. Throws std::invalid_argument for fewer than 2 views, null cameras or wrong joint counts.
+Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& views,
+                                       const TriangulationOptions& options);
+
+}  // namespace transfusion_pose

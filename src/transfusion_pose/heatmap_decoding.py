@@ -1,0 +1,49 @@
+"""Heatmap -> 2-D joints in original-image pixels (official get_max_preds + transform_preds).
+
+Official decoding (reference §4.1): argmax over the flattened map (first maximum), confidence =
+raw peak, joints whose peak is not positive are invalid. Heatmap index i maps to crop pixel
+i * (crop size / heatmap size), i.e. X = cx + (x - w/2) * side / w. The official evaluation runs
+without the quarter-pixel refinement (TEST.POST_PROCESS false); `subpixel=True` enables it.
+"""
+import numpy as np
+
+
+def _refine_quarter(hm, x, y):
+    # Official POST_PROCESS: move 0.25 px toward the higher neighbour, interior peaks only.
+    h, w = hm.shape
+    dx = dy = 0.0
+    if 1 < x < w - 1 and 1 < y < h - 1:
+        dx = 0.25 * np.sign(hm[y, x + 1] - hm[y, x - 1])
+        dy = 0.25 * np.sign(hm[y + 1, x] - hm[y - 1, x])
+    return dx, dy
+
+
+def decode_heatmaps(hm, crop, union_to_h36m, subpixel=False):
+    """Decode the joints selected by `union_to_h36m` from heatmaps `hm` [C,h,w].
+
+    Returns (joints [J,2] float64 original-image pixels, confidence [J] float64) with
+    J = len(union_to_h36m) (17 for H36M). Invalid joints (peak <= 0) are returned as (0,0) with
+    their (non-positive) peak as confidence, so any positive threshold rejects them.
+    """
+    hm = np.asarray(hm)
+    if hm.ndim != 3 or hm.shape[1] == 0 or hm.shape[2] == 0:
+        raise ValueError(f"hm: expected a [C, h, w] heatmap array, got shape {hm.shape}")
+    channels = np.asarray(union_to_h36m, dtype=np.int64).reshape(-1)
+    if channels.size == 0 or channels.min() < 0 or channels.max() >= hm.shape[0]:
+        raise ValueError(f"union_to_h36m: channel indices must lie in [0, {hm.shape[0]}), "
+                         f"got {channels.tolist()}")
+    _, h, w = hm.shape
+    selected = hm[channels].reshape(channels.size, -1)
+    idx = np.argmax(selected, axis=1)  # numpy returns the first maximum, like the official
+    conf = selected[np.arange(channels.size), idx].astype(np.float64)
+    xy = np.stack([idx % w, idx // w], axis=1).astype(np.float64)
+    if subpixel:
+        for j, c in enumerate(channels):
+            dx, dy = _refine_quarter(hm[c], int(xy[j, 0]), int(xy[j, 1]))
+            xy[j] += (dx, dy)
+    side = crop.side
+    joints = np.empty_like(xy)
+    joints[:, 0] = crop.center[0] + (xy[:, 0] - w / 2.0) * side / w
+    joints[:, 1] = crop.center[1] + (xy[:, 1] - h / 2.0) * side / h
+    joints[conf <= 0] = 0.0
+    return joints, conf
