@@ -148,7 +148,7 @@ def _per_head_attention(mha, query, value):
     w, bias = mha.in_proj_weight, mha.in_proj_bias
     qk = F.linear(query, w[: 2 * e], bias[: 2 * e])
     v = F.linear(value, w[2 * e:], bias[2 * e:])
-    q = (qk[..., :e] * (dh ** -0.5)).reshape(n, b * h, dh).transpose(0, 1)  # [B*h, N, dh]
+    q = (qk[..., :e] / math.sqrt(dh)).reshape(n, b * h, dh).transpose(0, 1)  # [B*h, N, dh]
     k = qk[..., e:].reshape(n, b * h, dh).transpose(0, 1)
     v = v.reshape(n, b * h, dh).transpose(0, 1)
     outs = []
@@ -371,8 +371,7 @@ def count_flops(config):
     n_seq = 1 if config.fusion else views
     per_layer = views * tokens * (4 * d * d + 2 * d * config.ffn)   # qkv, out, FFN
     per_layer += n_seq * 2 * seq * seq * d                             # QK^T and AV
-    macs_views = conv(d, d, 4, 2 * h) // 4 * 4  # ConvTranspose 4x4 s2 = 4 taps per output pixel
-    macs_views = d * d * 4 * (2 * h) ** 2
+    macs_views = d * d * 16 * h * h  # ConvTranspose 4x4: 16 taps per input pixel
     macs_views += d * config.channels * (2 * h) ** 2
     macs = macs * views + config.layers * per_layer + macs_views * views
     if config.gpe == "geometry":
