@@ -36,6 +36,7 @@ struct TriangulatedJoint {
   float confidence = 0.f;          // mean confidence of the views used
   int num_views = 0;
   double reprojection_error = 0.0;  // mean over the views used, pixels
+  std::vector<int> views;           // indices (into the cameras/views) of the views used
   bool valid = false;
 };
 

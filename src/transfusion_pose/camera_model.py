@@ -11,9 +11,12 @@ import cv2
 
 DISTORTION_SIZES = {"plumb_bob": 5, "rational_polynomial": 8}
 
-# cv2.undistortPointsIter stops at this reprojection error (pixels) or iteration count; OpenCV's
-# default of 5 fixed-point iterations leaves ~0.1 px errors in the corners of wide lenses.
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-10)
+# Newton's method for undistortion stops when the step is below this (normalised units, ~1e-9 px)
+# or after this many iterations. OpenCV's fixed-point undistortPoints needs 5-30 iterations for the
+# same accuracy on wide lenses and diverges on strong rational_polynomial lenses; Newton with the
+# analytic Jacobian converges in 3-5.
+_NEWTON_TOL = 1e-12
+_NEWTON_MAX_ITER = 30
 
 
 def quaternion_to_matrix(q_xyzw):
@@ -143,18 +146,37 @@ class CameraModel:
         """(N,) camera z of world points (metres in front of the camera)."""
         return self.world_to_camera(Xw)[:, 2]
 
-    def distort_normalized(self, xy):
-        """Apply the lens model to (N,2) ideal normalised coordinates (x/z, y/z)."""
-        xy = _as_points(xy, 2, "xy")
-        x, y = xy[:, 0], xy[:, 1]
+    def _distort_xy(self, x, y, jacobian=False):
+        """Lens model on coordinate arrays; optionally its Jacobian (dxd/dx, dxd/dy=dyd/dx, dyd/dy)."""
         d = self.D
         k1, k2, p1, p2, k3 = d[:5]
         r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
         if self.distortion_model == "rational_polynomial":
-            radial = radial / (1 + r2 * (d[5] + r2 * (d[6] + r2 * d[7])))
+            den = 1 + r2 * (d[5] + r2 * (d[6] + r2 * d[7]))
+            radial = num / den
+        else:
+            den, radial = 1.0, num
         xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
         yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        if not jacobian:
+            return xd, yd
+        # d(radial)/d(r2), quotient rule for the rational model
+        dnum = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+        if self.distortion_model == "rational_polynomial":
+            dden = d[5] + r2 * (2 * d[6] + 3 * d[7] * r2)
+            dradial = (dnum * den - num * dden) / (den * den)
+        else:
+            dradial = dnum
+        jxx = radial + 2 * x * x * dradial + 2 * p1 * y + 6 * p2 * x
+        jxy = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y
+        jyy = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x
+        return xd, yd, jxx, jxy, jyy
+
+    def distort_normalized(self, xy):
+        """Apply the lens model to (N,2) ideal normalised coordinates (x/z, y/z)."""
+        xy = _as_points(xy, 2, "xy")
+        xd, yd = self._distort_xy(xy[:, 0], xy[:, 1])
         return np.stack([xd, yd], axis=1)
 
     def normalized_to_pixel(self, xy, distort=True):
@@ -179,9 +201,26 @@ class CameraModel:
         if not np.any(self.D):
             return np.stack([(uv[:, 0] - self.K[0, 2]) / self.K[0, 0],
                              (uv[:, 1] - self.K[1, 2]) / self.K[1, 1]], axis=1)
-        out = cv2.undistortPointsIter(uv.reshape(-1, 1, 2), self.K, self.D, None, None,
-                                      _UNDISTORT_CRITERIA)
-        return out.reshape(-1, 2)
+        # The inverse of K is exact; only the lens model needs solving.
+        xd = (uv[:, 0] - self.K[0, 2]) / self.K[0, 0]
+        yd = (uv[:, 1] - self.K[1, 2]) / self.K[1, 1]
+        x, y = xd.copy(), yd.copy()
+        active = np.arange(x.size)
+        for _ in range(_NEWTON_MAX_ITER):
+            xa, ya = x[active], y[active]
+            fx_, fy_, jxx, jxy, jyy = self._distort_xy(xa, ya, jacobian=True)
+            ex, ey = xd[active] - fx_, yd[active] - fy_
+            det = jxx * jyy - jxy * jxy
+            det = np.where(np.abs(det) < 1e-12, 1e-12, det)
+            dx = (jyy * ex - jxy * ey) / det
+            dy = (jxx * ey - jxy * ex) / det
+            x[active] = xa + dx
+            y[active] = ya + dy
+            keep = np.abs(dx) + np.abs(dy) > _NEWTON_TOL
+            active = active[keep]
+            if active.size == 0:
+                break
+        return np.stack([x, y], axis=1)
 
     def undistort(self, uv):
         """(N,2) undistorted pixels (same K) of (N,2) distorted pixels."""

@@ -1,0 +1,58 @@
+// Which square each view's network input is cut from: an external person ROI when one is fresh, else
+// the last triangulated 3D root projected with the reference box rule (the feedback loop), else the
+// full-frame square (at start, and once the track is older than track_timeout).
+#pragma once
+
+#include <map>
+#include <string>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+
+#include "transfusion_pose/camera_model.h"
+#include "transfusion_pose/crop.h"
+
+namespace transfusion_pose {
+
+enum class CropSource { kFullFrame, kFeedback, kRoi, kGroundTruth };
+std::string toString(CropSource source);
+
+struct CropPolicyOptions {
+  double track_timeout = 1.0;  // s: feedback older (or newer, after a time jump) than this is stale
+  double roi_timeout = 0.5;    // s: same for external ROIs
+  double roi_scale = 1.0;      // square side = roi_scale * max(roi width, roi height)
+  double min_side = 16.0;      // px: smaller boxes are treated as broken and ignored
+};
+
+// Not thread-safe; the pair nodelet guards it with its own mutex.
+class CropPolicy {
+ public:
+  // Throws std::invalid_argument naming the option for non-positive timeouts/scale.
+  explicit CropPolicy(const CropPolicyOptions& options = {});
+
+  // Times are seconds on any one clock (ROS stamps live, frame indices offline).
+  void setRoot(const Eigen::Vector3d& root_world, double time);
+  void setRoi(const std::string& camera_name, const cv::Rect2d& roi, double time);
+  void reset();  // forget the track and all ROIs (bag loop, time jump)
+  bool hasRoot() const { return has_root_; }
+
+  // The crop for `camera` at `time`; `source` (optional) says which rule chose it.
+  Crop choose(const CameraModel& camera, int size, double time,
+              CropSource* source = nullptr) const;
+
+  // A crop is usable when it is finite, at least min_side, and overlaps the image.
+  bool usable(const Crop& crop, int width, int height) const;
+
+ private:
+  struct StampedRoi {
+    cv::Rect2d roi;
+    double time = 0;
+  };
+  CropPolicyOptions options_;
+  bool has_root_ = false;
+  Eigen::Vector3d root_ = Eigen::Vector3d::Zero();
+  double root_time_ = 0;
+  std::map<std::string, StampedRoi> rois_;
+};
+
+}  // namespace transfusion_pose

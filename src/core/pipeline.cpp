@@ -1,0 +1,186 @@
+#include "transfusion_pose/pipeline.h"
+
+#include <chrono>
+#include <stdexcept>
+
+#include "transfusion_pose/gpe.h"
+#include "transfusion_pose/network.h"
+#include "transfusion_pose/skeleton.h"
+
+namespace transfusion_pose {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double msSince(Clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+}
+
+void checkView(const ViewInput& view, int image_size, const char* which) {
+  if (view.camera == nullptr)
+    throw std::invalid_argument(std::string("PairFusion: view ") + which + " has no camera");
+  const std::string& name = view.camera->name();
+  if (view.image == nullptr || view.image->empty())
+    throw std::invalid_argument("PairFusion: camera " + name + ": empty image");
+  if (view.image->type() != CV_8UC3)
+    throw std::invalid_argument("PairFusion: camera " + name + ": image must be BGR CV_8UC3");
+  if (view.image->cols != view.camera->width() || view.image->rows != view.camera->height())
+    throw std::invalid_argument("PairFusion: camera " + name + ": image is " +
+                                std::to_string(view.image->cols) + "x" +
+                                std::to_string(view.image->rows) + " but the camera model is " +
+                                std::to_string(view.camera->width()) + "x" +
+                                std::to_string(view.camera->height()));
+  if (view.crop.size() != image_size)
+    throw std::invalid_argument("PairFusion: camera " + name + ": crop size " +
+                                std::to_string(view.crop.size()) + " != network image size " +
+                                std::to_string(image_size));
+}
+
+}  // namespace
+
+PairFusion::PairFusion(std::shared_ptr<Network> network, const PairFusionOptions& options)
+    : network_(std::move(network)), options_(options) {
+  if (!network_) throw std::invalid_argument("PairFusion: network is null");
+}
+
+const NetworkMetadata& PairFusion::metadata() const { return network_->metadata(); }
+int PairFusion::imageSize() const { return network_->metadata().image_size; }
+
+std::array<ViewOutput, 2> PairFusion::run(const ViewInput& a, const ViewInput& b) {
+  const NetworkMetadata& meta = network_->metadata();
+  checkView(a, meta.image_size, "a");
+  checkView(b, meta.image_size, "b");
+  const auto start = Clock::now();
+  const std::array<const ViewInput*, 2> views = {&a, &b};
+
+  auto t = Clock::now();
+  for (int v = 0; v < 2; ++v) views[v]->crop.warp(*views[v]->image, crops_[v]);
+  times_.crop_ms = msSince(t);
+
+  // Both views' rays share one frame: the world (official) or the pair's canonical frame.
+  t = Clock::now();
+  Eigen::Matrix3d world_to_frame = Eigen::Matrix3d::Identity();
+  if (parseGpeFrame(meta.gpe_frame) == GpeFrame::kPair)
+    world_to_frame = pairFrame(*a.camera, *b.camera);
+  for (int v = 0; v < 2; ++v)
+    cropRays(*views[v]->camera, views[v]->crop, meta.token_stride, world_to_frame, rays_[v]);
+  times_.rays_ms = msSince(t);
+
+  network_->run(crops_, rays_, heatmaps_);
+  times_.normalise_ms = network_->lastStageTimes().normalise_ms;
+  times_.inference_ms = network_->lastStageTimes().inference_ms;
+
+  t = Clock::now();
+  std::array<ViewOutput, 2> out;
+  const int hm = meta.heatmapSize();
+  for (int v = 0; v < 2; ++v) {
+    out[v].camera_name = views[v]->camera->name();
+    out[v].crop = views[v]->crop;
+    out[v].joints = decodeHeatmaps(heatmaps_[v].data(), meta.channels, hm, hm, views[v]->crop,
+                                   meta.union_to_h36m, options_.subpixel);
+    if (options_.keep_heatmaps) out[v].heatmaps = heatmaps_[v];
+  }
+  times_.decode_ms = msSince(t);
+  times_.total_ms = msSince(start);
+  return out;
+}
+
+Skeleton3DEstimate triangulateViews(const std::vector<View2D>& views,
+                                    const TriangulationOptions& options) {
+  Skeleton3DEstimate skeleton;
+  skeleton.joints.assign(kNumJoints, TriangulatedJoint());
+  std::vector<View2D> usable;
+  for (const View2D& view : views)
+    if (view.camera != nullptr && static_cast<int>(view.joints.size()) == kNumJoints)
+      usable.push_back(view);
+  if (usable.size() < 2) return skeleton;
+  skeleton = triangulateSkeleton(usable, options);
+  const int root = jointIndex("root"), rhip = jointIndex("rhip"), lhip = jointIndex("lhip");
+  if (!skeleton.joints[root].valid && skeleton.joints[rhip].valid && skeleton.joints[lhip].valid) {
+    skeleton.root = 0.5 * (skeleton.joints[rhip].position + skeleton.joints[lhip].position);
+    skeleton.valid = true;
+  } else if (skeleton.joints[root].valid) {
+    skeleton.root = skeleton.joints[root].position;
+    skeleton.valid = true;
+  }
+  return skeleton;
+}
+
+Eigen::Isometry3d bodyPose(const Skeleton3DEstimate& skeleton) {
+  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+  if (static_cast<int>(skeleton.joints.size()) != kNumJoints) return pose;
+  const auto& j = skeleton.joints;
+  const int rhip = jointIndex("rhip"), lhip = jointIndex("lhip"), neck = jointIndex("neck");
+  const bool hips = j[rhip].valid && j[lhip].valid;
+  const Eigen::Vector3d origin =
+      hips ? Eigen::Vector3d(0.5 * (j[rhip].position + j[lhip].position)) : skeleton.root;
+  pose.translation() = origin;
+  if (!hips || !j[neck].valid) return pose;
+  const Eigen::Vector3d up = j[neck].position - origin;
+  const Eigen::Vector3d left = j[lhip].position - j[rhip].position;
+  if (up.norm() < 1e-6 || left.norm() < 1e-6) return pose;
+  const Eigen::Vector3d z = up.normalized();
+  const Eigen::Vector3d y_raw = left - left.dot(z) * z;  // hips are not exactly orthogonal to up
+  if (y_raw.norm() < 1e-6) return pose;
+  const Eigen::Vector3d y = y_raw.normalized();
+  Eigen::Matrix3d rotation;
+  rotation.col(0) = y.cross(z);  // forward: right-handed with y left and z up
+  rotation.col(1) = y;
+  rotation.col(2) = z;
+  pose.linear() = rotation;
+  return pose;
+}
+
+std::vector<std::pair<int, int>> pairIndices(const Rig& rig) {
+  std::vector<std::pair<int, int>> out;
+  for (const auto& pair : rig.pairs) {
+    const int a = rig.index(pair.first), b = rig.index(pair.second);
+    if (a < 0 || b < 0)
+      throw RigError("rig: pair [" + pair.first + ", " + pair.second + "] names an unknown camera");
+    out.emplace_back(a, b);
+  }
+  return out;
+}
+
+Pipeline::Pipeline(std::shared_ptr<Network> network, std::vector<std::pair<int, int>> pairs,
+                   const PipelineOptions& options)
+    : fusion_(std::move(network), options.fusion), pairs_(std::move(pairs)), options_(options) {
+  for (const auto& pair : pairs_)
+    if (pair.first < 0 || pair.second < 0 || pair.first == pair.second)
+      throw std::invalid_argument("Pipeline: pairs: bad pair (" + std::to_string(pair.first) +
+                                  ", " + std::to_string(pair.second) + ")");
+}
+
+FrameOutput Pipeline::process(const std::vector<ViewInput>& views) {
+  FrameOutput out;
+  out.views.resize(views.size());
+  for (size_t i = 0; i < views.size(); ++i)
+    if (views[i].camera != nullptr) out.views[i].camera_name = views[i].camera->name();
+  std::vector<bool> done(views.size(), false);
+  auto t = Clock::now();
+  for (const auto& pair : pairs_) {
+    const size_t a = pair.first, b = pair.second;
+    if (a >= views.size() || b >= views.size())
+      throw std::invalid_argument("Pipeline: pair (" + std::to_string(a) + ", " +
+                                  std::to_string(b) + ") but only " +
+                                  std::to_string(views.size()) + " views");
+    if (views[a].image == nullptr || views[b].image == nullptr) continue;
+    if (done[a] && done[b]) continue;
+    std::array<ViewOutput, 2> result = fusion_.run(views[a], views[b]);
+    if (!done[a]) out.views[a] = std::move(result[0]);
+    if (!done[b]) out.views[b] = std::move(result[1]);
+    done[a] = done[b] = true;
+  }
+  out.fusion_ms = msSince(t);
+
+  t = Clock::now();
+  std::vector<View2D> observed;
+  for (size_t i = 0; i < views.size(); ++i)
+    if (done[i]) observed.push_back(View2D{views[i].camera, out.views[i].joints});
+  out.skeleton = triangulateViews(observed, options_.triangulation);
+  out.triangulation_ms = msSince(t);
+  return out;
+}
+
+}  // namespace transfusion_pose

@@ -1,0 +1,244 @@
+#include "transfusion_pose/rig.h"
+
+#include <yaml-cpp/yaml.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <set>
+#include <sstream>
+
+namespace transfusion_pose {
+namespace {
+
+// A quaternion whose norm is this close to 1 is normalised (printed calibrations lose digits);
+// anything further off is a mistake in the file.
+constexpr double kQuaternionNormTolerance = 1e-3;
+
+// Where an error happened: "rig file 'x': camera 'cam1'" etc. Every error names a key too.
+struct Context {
+  std::string where;
+  [[noreturn]] void fail(const std::string& key, const std::string& what) const {
+    throw RigError(where + ": key '" + key + "': " + what);
+  }
+};
+
+std::string join(const std::string& parent, const std::string& key) {
+  return parent.empty() ? key : parent + "." + key;
+}
+
+YAML::Node child(const YAML::Node& map, const std::string& parent, const std::string& key,
+                 const Context& ctx) {
+  if (!map.IsMap()) ctx.fail(parent.empty() ? "<root>" : parent, "expected a mapping");
+  const YAML::Node node = map[key];
+  if (!node || node.IsNull()) ctx.fail(join(parent, key), "missing");
+  return node;
+}
+
+std::string text(const YAML::Node& node, const std::string& key, const Context& ctx) {
+  if (!node.IsScalar()) ctx.fail(key, "expected a string");
+  const std::string value = node.as<std::string>();
+  if (value.empty()) ctx.fail(key, "must not be empty");
+  return value;
+}
+
+double number(const YAML::Node& node, const std::string& key, const Context& ctx) {
+  if (!node.IsScalar()) ctx.fail(key, "expected a number");
+  double value = 0.0;
+  if (!YAML::convert<double>::decode(node, value))
+    ctx.fail(key, "expected a number, got '" + node.Scalar() + "'");
+  if (!std::isfinite(value)) ctx.fail(key, "must be finite, got '" + node.Scalar() + "'");
+  return value;
+}
+
+int integer(const YAML::Node& node, const std::string& key, const Context& ctx) {
+  int value = 0;
+  if (!node.IsScalar() || !YAML::convert<int>::decode(node, value))
+    ctx.fail(key, "expected an integer");
+  return value;
+}
+
+std::vector<double> numbers(const YAML::Node& node, const std::string& key, const Context& ctx) {
+  if (!node.IsSequence()) ctx.fail(key, "expected a list of numbers");
+  std::vector<double> out;
+  for (size_t i = 0; i < node.size(); ++i)
+    out.push_back(number(node[i], key + "[" + std::to_string(i) + "]", ctx));
+  return out;
+}
+
+// camera_calibration_parsers matrix {rows, cols, data}; rows*cols must equal the data length.
+std::vector<double> matrix(const YAML::Node& map, const std::string& key, const Context& ctx,
+                           int* rows_out = nullptr, int* cols_out = nullptr) {
+  const YAML::Node node = child(map, "", key, ctx);
+  const int rows = integer(child(node, key, "rows", ctx), key + ".rows", ctx);
+  const int cols = integer(child(node, key, "cols", ctx), key + ".cols", ctx);
+  const std::vector<double> data = numbers(child(node, key, "data", ctx), key + ".data", ctx);
+  if (rows < 0 || cols < 0 || static_cast<size_t>(rows) * cols != data.size())
+    ctx.fail(key + ".data", std::to_string(data.size()) + " values for a " + std::to_string(rows) +
+                                "x" + std::to_string(cols) + " matrix");
+  if (rows_out) *rows_out = rows;
+  if (cols_out) *cols_out = cols;
+  return data;
+}
+
+int distortionCount(const std::string& model) {
+  if (model.empty() || model == "none") return 0;
+  if (model == "plumb_bob") return 5;
+  if (model == "rational_polynomial") return 8;
+  return -1;
+}
+
+CameraIntrinsics parseIntrinsics(const YAML::Node& node, const Context& ctx) {
+  if (!node.IsMap()) ctx.fail("intrinsics", "expected a mapping or a file path");
+  CameraIntrinsics in;
+  in.width = integer(child(node, "", "image_width", ctx), "image_width", ctx);
+  in.height = integer(child(node, "", "image_height", ctx), "image_height", ctx);
+  if (in.width <= 0) ctx.fail("image_width", "must be positive");
+  if (in.height <= 0) ctx.fail("image_height", "must be positive");
+
+  int rows = 0, cols = 0;
+  const std::vector<double> K = matrix(node, "camera_matrix", ctx, &rows, &cols);
+  if (rows != 3 || cols != 3 || K.size() != 9)
+    ctx.fail("camera_matrix", "must be 3x3 (9 values), got " + std::to_string(rows) + "x" +
+                                  std::to_string(cols) + " with " + std::to_string(K.size()) +
+                                  " values");
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) in.K(r, c) = K[3 * r + c];
+  if (!(in.K(0, 0) > 0) || !(in.K(1, 1) > 0))
+    ctx.fail("camera_matrix", "focal lengths must be positive");
+
+  const YAML::Node model = child(node, "", "distortion_model", ctx);
+  if (!model.IsScalar()) ctx.fail("distortion_model", "expected a string");
+  in.distortion_model = model.as<std::string>();
+  const int expected = distortionCount(in.distortion_model);
+  if (expected < 0)
+    ctx.fail("distortion_model", "unknown model '" + in.distortion_model +
+                                     "' (expected plumb_bob, rational_polynomial or none)");
+  in.D = matrix(node, "distortion_coefficients", ctx);
+  if (static_cast<int>(in.D.size()) != expected)
+    ctx.fail("distortion_coefficients", in.distortion_model + " needs " +
+                                            std::to_string(expected) + " coefficients, got " +
+                                            std::to_string(in.D.size()));
+  return in;
+}
+
+YAML::Node loadYaml(const std::string& path, const Context& ctx) {
+  try {
+    return YAML::LoadFile(path);
+  } catch (const YAML::BadFile&) {
+    throw RigError(ctx.where + ": cannot open the file");
+  } catch (const YAML::Exception& e) {
+    throw RigError(ctx.where + ": not valid YAML: " + e.what());
+  }
+}
+
+Eigen::Isometry3d parsePose(const YAML::Node& camera, const Context& ctx) {
+  const YAML::Node pose = child(camera, "", "pose", ctx);
+  const std::vector<double> t = numbers(child(pose, "pose", "translation", ctx), "pose.translation",
+                                        ctx);
+  if (t.size() != 3) ctx.fail("pose.translation", "expected [x, y, z]");
+  const std::vector<double> q = numbers(child(pose, "pose", "rotation", ctx), "pose.rotation", ctx);
+  if (q.size() != 4) ctx.fail("pose.rotation", "expected a quaternion [qx, qy, qz, qw]");
+  Eigen::Quaterniond quaternion(q[3], q[0], q[1], q[2]);
+  const double norm = quaternion.norm();
+  if (std::abs(norm - 1.0) > kQuaternionNormTolerance) {
+    std::ostringstream s;
+    s << "not a unit quaternion (norm " << norm << ")";
+    ctx.fail("pose.rotation", s.str());
+  }
+  quaternion.normalize();
+  Eigen::Isometry3d world_T_cam = Eigen::Isometry3d::Identity();
+  world_T_cam.linear() = quaternion.toRotationMatrix();
+  world_T_cam.translation() = Eigen::Vector3d(t[0], t[1], t[2]);
+  return world_T_cam;
+}
+
+RigCamera parseCamera(const YAML::Node& node, size_t index, const std::filesystem::path& rig_dir,
+                      const std::string& file) {
+  Context ctx{"rig file '" + file + "': camera #" + std::to_string(index)};
+  if (!node.IsMap()) ctx.fail("cameras[" + std::to_string(index) + "]", "expected a mapping");
+  RigCamera camera;
+  camera.name = text(child(node, "", "name", ctx), "name", ctx);
+  ctx.where = "rig file '" + file + "': camera '" + camera.name + "'";
+  camera.image_topic = text(child(node, "", "image_topic", ctx), "image_topic", ctx);
+  camera.camera_info_topic = text(child(node, "", "camera_info_topic", ctx), "camera_info_topic",
+                                  ctx);
+  camera.frame_id = text(child(node, "", "frame_id", ctx), "frame_id", ctx);
+
+  const YAML::Node intrinsics = child(node, "", "intrinsics", ctx);
+  if (intrinsics.IsScalar()) {
+    // A camera_calibration_parsers file, relative to the rig file's directory.
+    std::filesystem::path calib = intrinsics.as<std::string>();
+    if (calib.is_relative()) calib = rig_dir / calib;
+    const Context calib_ctx{ctx.where + ": intrinsics file '" + calib.string() + "'"};
+    camera.intrinsics = parseIntrinsics(loadYaml(calib.string(), calib_ctx), calib_ctx);
+  } else {
+    const Context inline_ctx{ctx.where + ": inline intrinsics"};
+    camera.intrinsics = parseIntrinsics(intrinsics, inline_ctx);
+  }
+  camera.world_T_cam = parsePose(node, ctx);
+  try {
+    (void)camera.model();  // the camera model's own checks (K layout, rigid pose, ...)
+  } catch (const std::invalid_argument& e) {
+    ctx.fail("intrinsics/pose", e.what());
+  }
+  return camera;
+}
+
+}  // namespace
+
+int Rig::index(const std::string& camera_name) const {
+  for (size_t i = 0; i < cameras.size(); ++i)
+    if (cameras[i].name == camera_name) return static_cast<int>(i);
+  return -1;
+}
+
+const RigCamera& Rig::camera(const std::string& camera_name) const {
+  const int i = index(camera_name);
+  if (i < 0) throw RigError("rig: no camera named '" + camera_name + "'");
+  return cameras[i];
+}
+
+CameraIntrinsics loadCalibrationYaml(const std::string& path) {
+  const Context ctx{"calibration file '" + path + "'"};
+  return parseIntrinsics(loadYaml(path, ctx), ctx);
+}
+
+Rig loadRig(const std::string& path) {
+  const Context ctx{"rig file '" + path + "'"};
+  const YAML::Node root = loadYaml(path, ctx);
+  if (!root.IsMap()) ctx.fail("<root>", "expected a mapping with world_frame, cameras, pairs");
+  Rig rig;
+  rig.world_frame = text(child(root, "", "world_frame", ctx), "world_frame", ctx);
+
+  const YAML::Node cameras = child(root, "", "cameras", ctx);
+  if (!cameras.IsSequence() || cameras.size() == 0)
+    ctx.fail("cameras", "expected a non-empty list of cameras");
+  const std::filesystem::path rig_dir = std::filesystem::path(path).parent_path();
+  for (size_t i = 0; i < cameras.size(); ++i) {
+    RigCamera camera = parseCamera(cameras[i], i, rig_dir, path);
+    if (rig.index(camera.name) >= 0)
+      ctx.fail("cameras[" + std::to_string(i) + "].name",
+               "duplicate camera name '" + camera.name + "'");
+    rig.cameras.push_back(std::move(camera));
+  }
+
+  const YAML::Node pairs = child(root, "", "pairs", ctx);
+  if (!pairs.IsSequence()) ctx.fail("pairs", "expected a list of [camera, camera] pairs");
+  std::set<std::pair<std::string, std::string>> seen;
+  for (size_t i = 0; i < pairs.size(); ++i) {
+    const std::string key = "pairs[" + std::to_string(i) + "]";
+    const YAML::Node pair = pairs[i];
+    if (!pair.IsSequence() || pair.size() != 2) ctx.fail(key, "expected [camera, camera]");
+    const std::string a = text(pair[0], key + "[0]", ctx), b = text(pair[1], key + "[1]", ctx);
+    for (const std::string& name : {a, b})
+      if (rig.index(name) < 0) ctx.fail(key, "unknown camera '" + name + "'");
+    if (a == b) ctx.fail(key, "pairs camera '" + a + "' with itself");
+    if (!seen.insert(std::minmax(a, b)).second)
+      ctx.fail(key, "duplicate pair [" + a + ", " + b + "]");
+    rig.pairs.emplace_back(a, b);
+  }
+  return rig;
+}
+
+}  // namespace transfusion_pose

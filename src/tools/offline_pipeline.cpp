@@ -1,0 +1,285 @@
+// offline_pipeline: runs the live Pipeline (pair fusion + triangulation) over a folder of
+// synchronised frames, writes the pose JSON, and with --gt prints MPJPE / JDR as one JSON line.
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cctype>
+#include <cstdio>
+#include <cstdlib>
+#include <dirent.h>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <set>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "transfusion_pose/crop_policy.h"
+#include "transfusion_pose/evaluation.h"
+#include "transfusion_pose/network.h"
+#include "transfusion_pose/pipeline.h"
+#include "transfusion_pose/pose_file.h"
+#include "transfusion_pose/rig.h"
+#include "transfusion_pose/skeleton.h"
+
+namespace tp = transfusion_pose;
+
+namespace {
+
+const char* kUsage =
+    "usage: offline_pipeline --rig RIG.yaml --frames DIR --model M.pt --out OUT.json\n"
+    "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
+    "                        [--subpixel] [--view-rule weighted|official] [--limit N]\n"
+    "\n"
+    "Runs pair fusion + triangulation on DIR/<camera name>/<frame id>.{png,jpg} for every camera\n"
+    "of the rig and writes OUT.json (world_frame, joint_names, frames[id, joints_3d (m),\n"
+    "confidence, num_views, views{camera: joints_2d, confidence, crop [x,y,w,h]}]).\n"
+    "\n"
+    "  --gt GT.json   ground truth in the same layout; prints one JSON line with MPJPE (mm, world\n"
+    "                 frame, no alignment: overall, per joint, on frames with occluded joints) and\n"
+    "                 JDR (2D joints within 0.5 * image_size / 10 original pixels of the truth)\n"
+    "  --crop MODE    gt: box from the ground-truth root (the paper's protocol; needs --gt);\n"
+    "                 feedback (default): from the previous frame's triangulated root, full frame\n"
+    "                 when there is none; full: always the full-frame square\n"
+    "  --threads N    torch intra-op threads (default 2)\n"
+    "  --subpixel     quadratic heatmap peak refinement (off in the official decoding)\n"
+    "  --view-rule R  triangulation view rule (default weighted)\n"
+    "  --limit N      process at most N frames\n";
+
+struct Args {
+  std::string rig, frames, model, out, gt, crop = "feedback", view_rule = "weighted";
+  int threads = 2;
+  int limit = -1;
+  bool subpixel = false;
+};
+
+[[noreturn]] void usageError(const std::string& message) {
+  std::cerr << "offline_pipeline: error: " << message << "\n\n" << kUsage;
+  std::exit(2);
+}
+
+int parseInt(const std::string& flag, const std::string& value) {
+  try {
+    size_t used = 0;
+    const int v = std::stoi(value, &used);
+    if (used != value.size()) throw std::invalid_argument(value);
+    return v;
+  } catch (const std::exception&) {
+    usageError(flag + ": expected an integer, got '" + value + "'");
+  }
+}
+
+Args parseArgs(int argc, char** argv) {
+  Args args;
+  for (int i = 1; i < argc; ++i) {
+    const std::string flag = argv[i];
+    if (flag == "-h" || flag == "--help") {
+      std::cout << kUsage;
+      std::exit(0);
+    }
+    if (flag == "--subpixel") {
+      args.subpixel = true;
+      continue;
+    }
+    if (i + 1 >= argc) usageError(flag + ": missing value");
+    const std::string value = argv[++i];
+    if (flag == "--rig") args.rig = value;
+    else if (flag == "--frames") args.frames = value;
+    else if (flag == "--model") args.model = value;
+    else if (flag == "--out") args.out = value;
+    else if (flag == "--gt") args.gt = value;
+    else if (flag == "--crop") args.crop = value;
+    else if (flag == "--view-rule") args.view_rule = value;
+    else if (flag == "--threads") args.threads = parseInt(flag, value);
+    else if (flag == "--limit") args.limit = parseInt(flag, value);
+    else usageError("unknown argument '" + flag + "'");
+  }
+  if (args.rig.empty()) usageError("--rig is required");
+  if (args.frames.empty()) usageError("--frames is required");
+  if (args.model.empty()) usageError("--model is required");
+  if (args.out.empty()) usageError("--out is required");
+  if (args.crop != "gt" && args.crop != "feedback" && args.crop != "full")
+    usageError("--crop: expected gt, feedback or full, got '" + args.crop + "'");
+  if (args.crop == "gt" && args.gt.empty()) usageError("--crop gt needs --gt");
+  if (args.view_rule != "weighted" && args.view_rule != "official")
+    usageError("--view-rule: expected weighted or official, got '" + args.view_rule + "'");
+  if (args.threads < 1) usageError("--threads: must be >= 1");
+  return args;
+}
+
+bool isDirectory(const std::string& path) {
+  struct stat st;
+  return stat(path.c_str(), &st) == 0 && S_ISDIR(st.st_mode);
+}
+
+// frame id -> image path of one camera's folder.
+std::map<std::string, std::string> listFrames(const std::string& dir) {
+  std::map<std::string, std::string> out;
+  DIR* d = opendir(dir.c_str());
+  if (d == nullptr) return out;
+  while (dirent* entry = readdir(d)) {
+    const std::string name = entry->d_name;
+    const size_t dot = name.rfind('.');
+    if (dot == std::string::npos || dot == 0) continue;
+    std::string ext = name.substr(dot + 1);
+    std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
+    if (ext == "png" || ext == "jpg" || ext == "jpeg") out[name.substr(0, dot)] = dir + "/" + name;
+  }
+  closedir(d);
+  return out;
+}
+
+// Numeric ids in numeric order, others after them in text order.
+bool frameIdLess(const std::string& a, const std::string& b) {
+  auto numeric = [](const std::string& s) {
+    return !s.empty() && std::all_of(s.begin(), s.end(), ::isdigit);
+  };
+  const bool na = numeric(a), nb = numeric(b);
+  if (na && nb) return a.size() != b.size() ? a.size() < b.size() : a < b;
+  if (na != nb) return na;
+  return a < b;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  tp::keepLargeAllocationsResident();
+  const Args args = parseArgs(argc, argv);
+  try {
+    const tp::Rig rig = tp::loadRig(args.rig);
+    if (!isDirectory(args.frames)) usageError("--frames: " + args.frames + " is not a directory");
+
+    std::vector<std::map<std::string, std::string>> images(rig.cameras.size());
+    std::set<std::string> ids_set;
+    for (size_t c = 0; c < rig.cameras.size(); ++c) {
+      images[c] = listFrames(args.frames + "/" + rig.cameras[c].name);
+      for (const auto& item : images[c]) ids_set.insert(item.first);
+    }
+    std::vector<std::string> ids(ids_set.begin(), ids_set.end());
+    std::sort(ids.begin(), ids.end(), frameIdLess);
+    if (ids.empty())
+      usageError("--frames: no <camera>/<frame>.{png,jpg} images under " + args.frames);
+    if (args.limit >= 0 && static_cast<int>(ids.size()) > args.limit) ids.resize(args.limit);
+
+    tp::PoseFile gt;
+    std::map<std::string, const tp::FrameRecord*> gt_frames;
+    if (!args.gt.empty()) {
+      gt = tp::readPoseFile(args.gt);
+      for (const auto& frame : gt.frames) gt_frames[frame.id] = &frame;
+    }
+
+    tp::Network::Options net_options;
+    net_options.threads = args.threads;
+    auto network = std::make_shared<tp::Network>(args.model, net_options);
+    const int image_size = network->metadata().image_size;
+
+    tp::PipelineOptions options;
+    options.fusion.subpixel = args.subpixel;
+    options.triangulation.rule = args.view_rule == "official"
+                                     ? tp::TriangulationOptions::ViewRule::kOfficial
+                                     : tp::TriangulationOptions::ViewRule::kWeighted;
+    tp::Pipeline pipeline(network, tp::pairIndices(rig), options);
+
+    std::vector<tp::CameraModel> cameras;
+    for (const auto& camera : rig.cameras) cameras.push_back(camera.model());
+    tp::CropPolicyOptions crop_options;
+    crop_options.track_timeout = 1.0;  // frame-index clock: only the previous frame's root
+    tp::CropPolicy policy(crop_options);
+
+    tp::PoseFile out;
+    out.world_frame = rig.world_frame;
+    for (const auto& name : tp::jointNames()) out.joint_names.push_back(name);
+
+    const auto start = std::chrono::steady_clock::now();
+    double fusion_ms = 0, triangulation_ms = 0;
+    int missing_images = 0;
+    for (size_t f = 0; f < ids.size(); ++f) {
+      const std::string& id = ids[f];
+      std::vector<cv::Mat> frame_images(rig.cameras.size());
+      std::vector<tp::ViewInput> views(rig.cameras.size());
+      const tp::FrameRecord* truth = nullptr;
+      if (args.crop == "gt") {
+        const auto it = gt_frames.find(id);
+        if (it == gt_frames.end() || it->second->joints_3d.empty())
+          throw std::runtime_error(args.gt + ": no joints_3d for frame " + id + " (--crop gt)");
+        truth = it->second;
+      }
+      for (size_t c = 0; c < rig.cameras.size(); ++c) {
+        views[c].camera = &cameras[c];
+        const auto path = images[c].find(id);
+        if (path == images[c].end()) {
+          ++missing_images;
+          continue;
+        }
+        frame_images[c] = cv::imread(path->second, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION);
+        if (frame_images[c].empty()) throw std::runtime_error(path->second + ": cannot read image");
+        views[c].image = &frame_images[c];
+        if (args.crop == "gt")
+          views[c].crop = tp::Crop::fromRoot(cameras[c], truth->joints_3d[0], image_size);
+        else if (args.crop == "full")
+          views[c].crop = tp::Crop::fullFrame(cameras[c].width(), cameras[c].height(), image_size);
+        else
+          views[c].crop = policy.choose(cameras[c], image_size, static_cast<double>(f));
+      }
+      const tp::FrameOutput result = pipeline.process(views);
+      fusion_ms += result.fusion_ms;
+      triangulation_ms += result.triangulation_ms;
+      if (result.skeleton.valid) policy.setRoot(result.skeleton.root, static_cast<double>(f));
+
+      tp::FrameRecord record;
+      record.id = id;
+      for (const auto& joint : result.skeleton.joints) {
+        record.joints_3d.push_back(joint.valid ? joint.position
+                                               : Eigen::Vector3d::Constant(std::nan("")));
+        record.confidence.push_back(joint.valid ? joint.confidence : 0.f);
+        record.num_views.push_back(joint.valid ? joint.num_views : 0);
+      }
+      for (size_t c = 0; c < rig.cameras.size(); ++c) {
+        const tp::ViewOutput& view = result.views[c];
+        if (view.joints.empty()) continue;
+        tp::ViewRecord v;
+        for (const auto& joint : view.joints) {
+          v.joints_2d.emplace_back(joint.x, joint.y);
+          v.confidence.push_back(joint.valid ? joint.confidence : 0.f);
+        }
+        v.has_crop = true;
+        v.crop = view.crop.box();
+        record.views[rig.cameras[c].name] = std::move(v);
+      }
+      out.frames.push_back(std::move(record));
+
+      const double elapsed =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      std::fprintf(stderr, "\roffline_pipeline: frame %zu/%zu  %.2f frames/s", f + 1, ids.size(),
+                   (f + 1) / std::max(elapsed, 1e-9));
+    }
+    std::fprintf(stderr, "\n");
+    tp::writePoseFile(out, args.out);
+
+    const double elapsed =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    nlohmann::json line;
+    if (!args.gt.empty())
+      line = nlohmann::json::parse(tp::toJsonLine(tp::evaluate(out, gt, tp::jdrThreshold(image_size))));
+    line["processed_frames"] = ids.size();
+    line["missing_images"] = missing_images;
+    line["crop"] = args.crop;
+    line["fusion_ms_mean"] = fusion_ms / ids.size();
+    line["triangulation_ms_mean"] = triangulation_ms / ids.size();
+    line["frames_per_s"] = ids.size() / std::max(elapsed, 1e-9);
+    std::cout << line.dump() << std::endl;
+  } catch (const tp::RigError& e) {
+    std::cerr << "offline_pipeline: rig error: " << e.what() << "\n";
+    return 1;
+  } catch (const std::exception& e) {
+    std::cerr << "offline_pipeline: error: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,330 @@
+"""Evaluate exported models through the C++ offline_pipeline on held-out benchmark sets.
+
+Benchmarks (generated once by the synth dataset writer, then reused):
+  synth_unseen  random 4-camera rigs with occluders, seeds from BENCHMARK_SEED_BASE (disjoint from
+                training and validation), i.e. rigs the models never saw
+  h36m_s9       the Human3.6M S9 rig (config/rigs/h36m_s9.yaml) with synthetic bodies
+For each (model, benchmark) the real inference path runs (`offline_pipeline --crop gt` by
+default) and its pose file is scored here against gt.json: MPJPE in mm in the world frame without
+alignment (per frame mean over joints, then over frames), per joint, on frames where some joint
+is occluded in some view, and the 2-D JDR (official radius 0.5 x image_size/10 original px).
+Writes OUT/results.json, OUT/results.md and per-joint plots; prints the markdown table.
+"""
+import argparse
+import glob
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from transfusion_pose.skeleton import JOINTS
+
+REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
+PIPELINE_CANDIDATES = (
+    "/work/build_train/devel/lib/transfusion_pose/offline_pipeline",
+    "/work/build_live/devel/lib/transfusion_pose/offline_pipeline",
+)
+BENCHMARK_NETWORK_CANDIDATES = tuple(p.replace("offline_pipeline", "benchmark_network")
+                                     for p in PIPELINE_CANDIDATES)
+# Seeds of benchmark rigs/bodies: disjoint from training (< 1e6) and validation (1e6).
+BENCHMARK_SEED_BASE = 2_000_000
+BENCHMARKS = {
+    "synth_unseen": dict(seed=BENCHMARK_SEED_BASE, rig=None, cameras=4),
+    "h36m_s9": dict(seed=BENCHMARK_SEED_BASE + 1, rig=os.path.join(REPO, "config", "rigs", "h36m_s9.yaml"),
+                    cameras=4),
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# Pose files and metrics
+
+
+def load_pose_file(path):
+    """Pose JSON (pose_file.h format) -> dict; ValueError naming the file when malformed."""
+    if not os.path.isfile(path):
+        raise ValueError(f"pose file {path}: does not exist")
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"pose file {path}: invalid JSON ({exc})")
+    if not isinstance(data, dict) or not isinstance(data.get("frames"), list):
+        raise ValueError(f"pose file {path}: expected an object with a 'frames' list")
+    names = data.get("joint_names", list(JOINTS))
+    if list(names) != list(JOINTS):
+        raise ValueError(f"pose file {path}: joint_names {names} are not the H36M 17")
+    return data
+
+
+def _joints3d(frame, source):
+    pts = np.array([[np.nan] * 3 if p is None else [np.nan if c is None else c for c in p]
+                    for p in frame.get("joints_3d", [])], dtype=np.float64).reshape(-1, 3)
+    if pts.shape[0] != len(JOINTS):
+        raise ValueError(f"{source}: frame {frame.get('id')}: expected {len(JOINTS)} joints_3d, "
+                         f"got {pts.shape[0]}")
+    return pts
+
+
+def _joints2d(view):
+    return np.array([[np.nan, np.nan] if p is None else [np.nan if c is None else c for c in p]
+                     for p in view.get("joints_2d", [])], dtype=np.float64).reshape(-1, 2)
+
+
+def jdr_threshold(image_size):
+    """Official JDR radius in original pixels: 0.5 * image_size / 10."""
+    return 0.5 * image_size / 10.0
+
+
+def evaluate_poses(pred, gt, jdr_radius_px):
+    """Metrics of a prediction pose file against ground truth (both loaded dicts).
+
+    MPJPE per frame = mean over the triangulated joints (missing ones are counted, not scored),
+    then mean over frames; 'occluded' frames are those where the truth marks some joint of some
+    view as not visible.
+    """
+    gt_frames = {str(f["id"]): f for f in gt["frames"]}
+    frame_err, occl_err = [], []
+    per_joint = [[] for _ in JOINTS]
+    missing = unmatched = 0
+    jdr_hits = np.zeros(len(JOINTS))
+    jdr_hits_vis = np.zeros(len(JOINTS))
+    jdr_count = np.zeros(len(JOINTS))
+    jdr_count_vis = np.zeros(len(JOINTS))
+    for f in pred["frames"]:
+        g = gt_frames.get(str(f["id"]))
+        if g is None:
+            unmatched += 1
+            continue
+        p3, g3 = _joints3d(f, "prediction"), _joints3d(g, "ground truth")
+        err = np.linalg.norm(p3 - g3, axis=1) * 1000.0  # metres -> mm
+        ok = np.isfinite(err)
+        missing += int((~ok).sum())
+        if ok.any():
+            frame_err.append(err[ok].mean())
+            for j in np.nonzero(ok)[0]:
+                per_joint[j].append(err[j])
+        occluded = any(not all(v.get("visible", [True])) for v in g.get("views", {}).values())
+        if occluded and ok.any():
+            occl_err.append(err[ok].mean())
+        for cam, gv in g.get("views", {}).items():
+            pv = f.get("views", {}).get(cam)
+            if pv is None:
+                continue
+            d = np.linalg.norm(_joints2d(pv) - _joints2d(gv), axis=1)
+            hit = np.nan_to_num(d, nan=np.inf) <= jdr_radius_px
+            vis = np.asarray(gv.get("visible", [True] * len(JOINTS)), dtype=bool)
+            jdr_hits += hit
+            jdr_count += 1
+            jdr_hits_vis += hit & vis
+            jdr_count_vis += vis
+    nan = float("nan")
+
+    def mean(x):
+        return float(np.mean(x)) if len(x) else nan
+    with np.errstate(invalid="ignore", divide="ignore"):
+        jdr_joint = jdr_hits / jdr_count
+        jdr_vis_joint = jdr_hits_vis / jdr_count_vis
+    return {
+        "frames": len(frame_err), "unmatched_frames": unmatched, "missing_joints": missing,
+        "mpjpe_mm": mean(frame_err),
+        "mpjpe_per_joint_mm": [mean(e) for e in per_joint],
+        "occluded_frames": len(occl_err), "mpjpe_occluded_mm": mean(occl_err),
+        "jdr_threshold_px": jdr_radius_px,
+        "jdr": float(np.nanmean(jdr_joint)) if jdr_count.any() else nan,
+        "jdr_per_joint": [float(x) for x in jdr_joint],
+        "jdr_visible": float(np.nanmean(jdr_vis_joint)) if jdr_count_vis.any() else nan,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Benchmarks and the C++ pipeline
+
+
+def find_binary(explicit, candidates, name):
+    for path in ([explicit] if explicit else []) + list(candidates):
+        if path and os.path.isfile(path) and os.access(path, os.X_OK):
+            return path
+    found = shutil.which(name)
+    if found:
+        return found
+    raise ValueError(f"--{name.replace('_', '-')}: no {name} binary found (tried "
+                     f"{[explicit] if explicit else []} + {list(candidates)}); build it with "
+                     f"cmake -S {REPO} -B /work/build_train && make -C /work/build_train {name}")
+
+
+def ensure_benchmark(name, root, frames, regenerate=False):
+    """Generate benchmark `name` under root/name with the synth dataset writer (or reuse it)."""
+    spec = BENCHMARKS[name]
+    out = os.path.join(root, name)
+    if not regenerate and all(os.path.isfile(os.path.join(out, f)) for f in ("rig.yaml", "gt.json")):
+        with open(os.path.join(out, "gt.json")) as f:
+            if len(json.load(f)["frames"]) >= frames:
+                return out
+    if os.path.isdir(out):
+        shutil.rmtree(out)
+    cmd = [sys.executable, os.path.join(REPO, "scripts", "make_dataset.py"), "--out", out,
+           "--frames", str(frames), "--seed", str(spec["seed"]), "--occluders"]
+    if spec["rig"]:
+        cmd += ["--rig", spec["rig"]]
+    else:
+        cmd += ["--cameras", str(spec["cameras"])]
+    print("+ " + " ".join(cmd), flush=True)
+    subprocess.run(cmd, check=True)
+    return out
+
+
+def run_pipeline(binary, bench_dir, model, out_json, crop="gt", threads=2, timeout=None):
+    """Run offline_pipeline; -> (the JSON summary line it prints, wall seconds)."""
+    cmd = [binary, "--rig", os.path.join(bench_dir, "rig.yaml"), "--frames", bench_dir,
+           "--model", model, "--out", out_json, "--gt", os.path.join(bench_dir, "gt.json"),
+           "--crop", crop, "--threads", str(threads)]
+    print("+ " + " ".join(cmd), flush=True)
+    t0 = time.time()
+    res = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         timeout=timeout)
+    wall = time.time() - t0
+    if res.returncode != 0:
+        raise RuntimeError(f"offline_pipeline failed ({res.returncode}) on {model} / {bench_dir}:\n"
+                           f"{res.stderr[-2000:]}")
+    summary = None
+    for line in reversed(res.stdout.strip().splitlines()):
+        try:
+            summary = json.loads(line)
+            break
+        except json.JSONDecodeError:
+            continue
+    return summary, wall
+
+
+def benchmark_speed(binary, model, threads=2):
+    """pairs/s from `benchmark_network --model` (its last JSON line), or None."""
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    res = subprocess.run([binary, "--model", model, "--threads", str(threads)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, env=env)
+    if res.returncode != 0:
+        print(f"benchmark_network failed: {res.stderr[-500:]}", file=sys.stderr)
+        return None
+    for line in reversed(res.stdout.strip().splitlines()):
+        try:
+            return json.loads(line)
+        except json.JSONDecodeError:
+            continue
+    return {"raw": res.stdout[-2000:]}
+
+
+def model_image_size(model_path):
+    from transfusion_pose.export import load_exported
+    _, meta = load_exported(model_path)
+    return int(meta["image_size"]), meta
+
+
+# ---------------------------------------------------------------------------------------------
+# Reporting
+
+
+def _fmt(v, digits=1):
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
+    return f"{v:.{digits}f}"
+
+
+def markdown_table(results):
+    """results[bench][label] = metrics -> markdown (one row per model)."""
+    benches = list(results)
+    labels = list(dict.fromkeys(l for b in benches for l in results[b]))
+    head = ["model"] + [f"{b} {m}" for b in benches
+                        for m in ("MPJPE mm", "occluded MPJPE mm", "JDR %")]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label in labels:
+        cells = [label]
+        for b in benches:
+            m = results[b].get(label)
+            if m is None:
+                cells += ["not measured"] * 3
+            else:
+                cells += [_fmt(m["mpjpe_mm"]), _fmt(m["mpjpe_occluded_mm"]),
+                          _fmt(100 * m["jdr"] if m["jdr"] == m["jdr"] else m["jdr"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="evaluate.py", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--models", nargs="+", required=True, help="exported TorchScript models")
+    p.add_argument("--labels", nargs="*", default=None, help="table labels (default: file names)")
+    p.add_argument("--benchmarks", nargs="+", choices=sorted(BENCHMARKS), default=sorted(BENCHMARKS))
+    p.add_argument("--bench-dir", default=os.path.join(REPO, "runs", "benchmarks"),
+                   help="where benchmark sets are generated / reused")
+    p.add_argument("--frames", type=int, default=100, help="frames per benchmark set")
+    p.add_argument("--regenerate", action="store_true", help="rebuild the benchmark sets")
+    p.add_argument("--crop", choices=("gt", "feedback", "full"), default="gt")
+    p.add_argument("--pipeline", default=os.environ.get("TRANSFUSION_OFFLINE_PIPELINE"),
+                   help="offline_pipeline binary (default: the build dirs, then PATH)")
+    p.add_argument("--benchmark-network", default=None,
+                   help="benchmark_network binary for speed (default: next to the pipeline)")
+    p.add_argument("--speed", action="store_true", help="also measure pairs/s with benchmark_network")
+    p.add_argument("--threads", type=int, default=2, help="inference threads (pipeline, benchmark)")
+    p.add_argument("--out", default=os.path.join(REPO, "runs", "eval"))
+    return p
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    labels = args.labels or [os.path.splitext(os.path.basename(m))[0] for m in args.models]
+    if len(labels) != len(args.models):
+        raise ValueError(f"--labels: {len(labels)} labels for {len(args.models)} models")
+    for m in args.models:
+        if not os.path.isfile(m):
+            raise ValueError(f"--models: {m} does not exist")
+    os.makedirs(args.out, exist_ok=True)
+    pipeline = find_binary(args.pipeline, PIPELINE_CANDIDATES, "offline_pipeline")
+    from tqdm import tqdm
+    results, runs = {}, {}
+    benches = {b: ensure_benchmark(b, args.bench_dir, args.frames, args.regenerate)
+               for b in args.benchmarks}
+    jobs = [(b, l, m) for b in args.benchmarks for l, m in zip(labels, args.models)]
+    for bench, label, model in tqdm(jobs, desc="evaluate"):
+        size, meta = model_image_size(model)
+        out_json = os.path.join(args.out, f"{bench}__{label}.json")
+        summary, wall = run_pipeline(pipeline, benches[bench], model, out_json, args.crop,
+                                     args.threads)
+        metrics = evaluate_poses(load_pose_file(out_json),
+                                 load_pose_file(os.path.join(benches[bench], "gt.json")),
+                                 jdr_threshold(size))
+        metrics.update({"model": os.path.abspath(model), "pipeline_summary": summary,
+                        "pipeline_wall_s": round(wall, 2), "crop": args.crop,
+                        "gpe_frame": meta.get("gpe_frame"), "fusion": meta.get("fusion")})
+        results.setdefault(bench, {})[label] = metrics
+        runs[(bench, label)] = out_json
+    speed = {}
+    if args.speed:
+        binary = find_binary(args.benchmark_network, BENCHMARK_NETWORK_CANDIDATES, "benchmark_network")
+        for label, model in zip(labels, args.models):
+            speed[label] = benchmark_speed(binary, model, args.threads)
+    table = markdown_table(results)
+    report = {"results": results, "speed": speed, "crop": args.crop, "frames": args.frames,
+              "benchmarks": {b: os.path.abspath(d) for b, d in benches.items()},
+              "command": " ".join([os.path.basename(sys.argv[0])] + (argv or sys.argv[1:]))}
+    with open(os.path.join(args.out, "results.json"), "w") as f:
+        json.dump(report, f, indent=1, allow_nan=True)
+    with open(os.path.join(args.out, "results.md"), "w") as f:
+        f.write(table + "\n")
+    from transfusion_pose.plots import plot_model_comparison, plot_per_joint
+    for bench in results:
+        plot_per_joint(results[bench], list(JOINTS), os.path.join(args.out, f"per_joint_{bench}.png"),
+                       title=f"MPJPE per joint, {bench}")
+    plot_model_comparison(results, os.path.join(args.out, "comparison.png"))
+    print(table)
+    if speed:
+        print(json.dumps(speed))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,229 @@
+"""TorchScript export of TransFusion for the C++ runner, and official-checkpoint conversion.
+
+The exported archive is a `torch.jit.trace` of a two-view wrapper
+    (images [2,3,H,W] float32 normalised BGR, rays [2,L,3] unit directions) -> heatmaps [2,C,H/4,W/4]
+with `metadata.json` in its extra files (everything the runner needs to build inputs and decode
+outputs). The module is deliberately neither frozen nor optimised here: a frozen module saved from
+Python does not load in LibTorch 1.13 (prim::ConstantMKLDNNTensor, bake-off §5a); the C++ runner
+calls optimize_for_inference after loading instead.
+"""
+import collections
+import datetime
+import json
+import os
+import warnings
+
+import torch
+import torch.nn as nn
+
+from transfusion_pose import skeleton
+from transfusion_pose.model import (HEATMAP_STRIDE, IMAGENET_MEAN, IMAGENET_STD, TOKEN_STRIDE,
+                                    TransFusion, TransFusionConfig, sine_position_embedding)
+
+FORMAT_VERSION = 1
+METADATA_FILE = "metadata.json"
+GPE_FRAMES = ("world", "pair", "none")
+_WRAPPER_PREFIX = "model."
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot become a TransFusion model; the message names the file."""
+
+
+class TwoViewExport(nn.Module):
+    """The exported signature: one pair of views, batch folded away."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+
+    def forward(self, images, rays):
+        heatmaps, _ = self.model(images.unsqueeze(0), rays.unsqueeze(0))
+        return heatmaps[0]
+
+
+def default_union_to_h36m(channels):
+    if channels == len(skeleton.UNION_JOINTS):
+        return list(skeleton.UNION_TO_H36M)
+    if channels == len(skeleton.JOINTS):
+        return list(range(len(skeleton.JOINTS)))
+    raise ValueError(f"union_to_h36m: required for a model with {channels} channels "
+                     f"(defaults exist for {len(skeleton.UNION_JOINTS)} and {len(skeleton.JOINTS)})")
+
+
+def build_metadata(config, gpe_frame, provenance=None, union_to_h36m=None):
+    if gpe_frame not in GPE_FRAMES:
+        raise ValueError(f"gpe_frame: expected one of {GPE_FRAMES}, got {gpe_frame!r}")
+    if (config.gpe == "none") != (gpe_frame == "none"):
+        raise ValueError(f"gpe_frame: {gpe_frame!r} does not fit a model with gpe={config.gpe!r} "
+                         "(use 'none' exactly when the model has no GPE)")
+    mapping = default_union_to_h36m(config.channels) if union_to_h36m is None else list(union_to_h36m)
+    if len(mapping) != len(skeleton.JOINTS) or min(mapping) < 0 or max(mapping) >= config.channels:
+        raise ValueError(f"union_to_h36m: expected {len(skeleton.JOINTS)} channel indices below "
+                         f"{config.channels}, got {mapping}")
+    return {
+        "format_version": FORMAT_VERSION,
+        "image_size": config.image_size,
+        "token_stride": TOKEN_STRIDE,
+        "heatmap_stride": HEATMAP_STRIDE,
+        "channels": config.channels,
+        "union_to_h36m": [int(c) for c in mapping],
+        "joint_names": list(skeleton.JOINTS),
+        "color_order": "BGR",
+        "mean": list(IMAGENET_MEAN),
+        "std": list(IMAGENET_STD),
+        "gpe_frame": gpe_frame,
+        "fusion": bool(config.fusion),
+        "config": config.to_dict(),
+        "provenance": dict(provenance or {}),
+    }
+
+
+def example_inputs(config, seed=0):
+    """Seeded two-view inputs of the exported signature (images [2,3,H,W], unit rays [2,L,3])."""
+    gen = torch.Generator().manual_seed(seed)
+    s = config.image_size
+    images = torch.randn(2, 3, s, s, generator=gen)
+    rays = torch.randn(2, config.tokens_per_view, 3, generator=gen)
+    return images, rays / rays.norm(dim=-1, keepdim=True)
+
+
+def export_torchscript(model, config, path, gpe_frame="world", provenance=None, union_to_h36m=None):
+    """Trace `model` (eval mode) into a TorchScript archive at `path` with metadata.json."""
+    if not isinstance(model, TransFusion):
+        raise ValueError(f"model: expected a TransFusion, got {type(model).__name__}")
+    if model.config != config:
+        raise ValueError(f"config: {config} differs from the model's {model.config}")
+    provenance = dict(provenance or {})
+    provenance.setdefault("exported_utc", datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ"))
+    provenance.setdefault("torch", torch.__version__)
+    metadata = build_metadata(config, gpe_frame, provenance, union_to_h36m)
+    was_training = model.training
+    model.eval()
+    wrapper = TwoViewExport(model).eval()
+    try:
+        with torch.no_grad(), warnings.catch_warnings():
+            # nn.MultiheadAttention's Python-side checks and our shape checks become constants.
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            traced = torch.jit.trace(wrapper, example_inputs(config))
+    finally:
+        model.train(was_training)
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise ValueError(f"path: directory {directory} does not exist")
+    torch.jit.save(traced, path, _extra_files={METADATA_FILE: json.dumps(metadata, indent=1)})
+    return metadata
+
+
+def load_exported(path):
+    """-> (torch.jit.ScriptModule, metadata dict) of an archive written by export_torchscript."""
+    if not os.path.isfile(path):
+        raise ValueError(f"path: exported model {path} does not exist")
+    extra = {METADATA_FILE: ""}
+    try:
+        module = torch.jit.load(path, map_location="cpu", _extra_files=extra)
+    except Exception as exc:  # torch raises RuntimeError subclasses with long C++ traces
+        raise ValueError(f"path: {path} is not a TorchScript archive ({str(exc).splitlines()[0]})")
+    if not extra[METADATA_FILE]:
+        raise ValueError(f"path: {path} has no {METADATA_FILE} (not written by export_torchscript)")
+    metadata = json.loads(extra[METADATA_FILE])
+    if metadata.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"path: {path} has format_version {metadata.get('format_version')}, "
+                         f"expected {FORMAT_VERSION}")
+    return module.eval(), metadata
+
+
+def load_eager_from_export(path):
+    """Rebuild the eager TransFusion (eval mode) from an exported archive's config and weights."""
+    module, metadata = load_exported(path)
+    config = TransFusionConfig.from_dict(metadata["config"])
+    state = collections.OrderedDict(
+        (k[len(_WRAPPER_PREFIX):], v) for k, v in module.state_dict().items()
+        if k.startswith(_WRAPPER_PREFIX))
+    model = TransFusion(config)
+    model.load_state_dict(state, strict=True)
+    return model.eval()
+
+
+# ---------------------------------------------------------------------------------------------
+# Official checkpoint -> TorchScript
+
+
+def read_checkpoint_state_dict(path):
+    """State dict of an official checkpoint: plain, {'state_dict': ...}, with or without 'module.'."""
+    if not os.path.isfile(path):
+        raise CheckpointError(f"checkpoint {path}: not a file")
+    try:
+        obj = torch.load(path, map_location="cpu")
+    except Exception as exc:
+        raise CheckpointError(f"checkpoint {path}: cannot be read by torch.load "
+                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})")
+    if isinstance(obj, dict) and "state_dict" in obj and isinstance(obj["state_dict"], dict):
+        obj = obj["state_dict"]  # checkpoint.pth.tar: {epoch, model, state_dict, perf, optimizer}
+    if not isinstance(obj, dict) or not obj or not all(isinstance(v, torch.Tensor) for v in obj.values()):
+        raise CheckpointError(f"checkpoint {path}: expected a state_dict of tensors, got "
+                              f"{type(obj).__name__}")
+    prefix = "module."  # saved from nn.DataParallel
+    if all(k.startswith(prefix) for k in obj):
+        obj = collections.OrderedDict((k[len(prefix):], v) for k, v in obj.items())
+    return collections.OrderedDict(obj)
+
+
+def _pos_embedding_is_sine(tensor, d_model):
+    tokens = tensor.shape[0]
+    side = int(round(tokens ** 0.5))
+    if side * side != tokens or tensor.shape[1:] != (1, d_model):
+        return False
+    return torch.allclose(tensor.float(), sine_position_embedding(side, d_model), atol=1e-5)
+
+
+def model_from_state_dict(state_dict, config, source):
+    """Strictly load `state_dict` into TransFusion(config); CheckpointError lists every problem.
+
+    The frozen sine `pos_embedding` is regenerated when the checkpoint's was made for another
+    image size (checked to be the sine PE, so no learned values are dropped).
+    """
+    model = TransFusion(config)
+    expected = model.state_dict()
+    state = collections.OrderedDict(state_dict)
+    pe = state.get("pos_embedding")
+    if pe is not None and pe.shape != expected["pos_embedding"].shape \
+            and _pos_embedding_is_sine(pe, config.d_model):
+        state["pos_embedding"] = expected["pos_embedding"].clone()
+    missing = [k for k in expected if k not in state]
+    unexpected = [k for k in state if k not in expected]
+    mismatched = [f"{k}: checkpoint {list(state[k].shape)} vs model {list(v.shape)}"
+                  for k, v in expected.items() if k in state and state[k].shape != v.shape]
+    if missing or unexpected or mismatched:
+        lines = [f"checkpoint {source}: does not match TransFusion({config})"]
+        for title, items in (("missing keys", missing), ("unexpected keys", unexpected),
+                             ("shape mismatches", mismatched)):
+            if items:
+                lines.append(f"  {title} ({len(items)}):")
+                lines += [f"    {item}" for item in items]
+        raise CheckpointError("\n".join(lines))
+    model.load_state_dict(state, strict=True)
+    return model.eval()
+
+
+def config_for_checkpoint(state_dict, image_size=256, fusion=True, heads=8, **overrides):
+    """Official config with the fields a state_dict reveals (channels, GPE, d_model, FFN, layers)."""
+    values = dict(image_size=image_size, fusion=fusion, heads=heads)
+    if "final_layer.bias" in state_dict:
+        values["channels"] = int(state_dict["final_layer.bias"].shape[0])
+    values["gpe"] = "geometry" if any(k.startswith("pos_3d_linear.") for k in state_dict) else "none"
+    values.update(overrides)
+    return TransFusionConfig(**values)
+
+
+def convert_checkpoint(checkpoint_path, out_path, image_size=256, gpe_frame="world", fusion=True,
+                       heads=8, provenance=None):
+    """Official .pth/.pth.tar -> exported TorchScript archive. Returns the metadata written."""
+    state = read_checkpoint_state_dict(checkpoint_path)
+    config = config_for_checkpoint(state, image_size=image_size, fusion=fusion, heads=heads)
+    if config.gpe == "none":
+        gpe_frame = "none"
+    model = model_from_state_dict(state, config, checkpoint_path)
+    info = {"source": os.path.abspath(checkpoint_path), "converted_by": "convert_checkpoint"}
+    info.update(provenance or {})
+    return export_torchscript(model, config, out_path, gpe_frame=gpe_frame, provenance=info)

@@ -1,0 +1,73 @@
+"""Training losses: the weighted joint-heatmap MSE and the GPE / epipolar-field loss.
+
+L = sum over views and joints of MSE(pred*w, gt*w)            (JointsMSE with target weight)
+  + lambda * MSE(cos(gpe_a, gpe_b), S'_sym)                     (L_pos, paper Eq. 4-5)
+where cos is the [La, Lb] cosine matrix of the two views' L2-normalised GPE outputs and S'_sym
+the symmetrised epipolar field of the two views' world-frame token rays (reference §5.3).
+"""
+import torch
+import torch.nn.functional as F
+
+from transfusion_pose.epipolar_field import epipolar_field
+
+
+def joints_mse(pred, target, weight):
+    """Sum over joints (and views) of MSE(pred*w, target*w), each mean-reduced over batch x pixels.
+
+    pred, target: [B, C, h, w] or [B, V, C, h, w]; weight: [B, C] or [B, V, C].
+    Views are summed like joints, i.e. the official per-view loss summed over both views.
+    """
+    if pred.shape != target.shape:
+        raise ValueError(f"target: shape {tuple(target.shape)} differs from pred {tuple(pred.shape)}")
+    if pred.dim() not in (4, 5) or tuple(weight.shape) != tuple(pred.shape[:-2]):
+        raise ValueError(f"weight: expected shape {tuple(pred.shape[:-2])}, got {tuple(weight.shape)}")
+    if pred.dim() == 5:
+        # [B,V,C,...] -> [B, V*C, ...]: every (view, joint) is its own mean-reduced term
+        b = pred.shape[0]
+        pred = pred.reshape(b, -1, *pred.shape[-2:])
+        target = target.reshape(b, -1, *target.shape[-2:])
+        weight = weight.reshape(b, -1)
+    w = weight[..., None, None]
+    per_joint = ((pred - target) * w).pow(2).mean(dim=(0, 2, 3))
+    return per_joint.sum()
+
+
+def symmetric_epipolar_target(rays_a, centre_a, rays_b, centre_b, gamma=10):
+    """[..., La, Lb] GT field 0.5*(S'_ab + S'_ba^T) from WORLD-frame rays (frame invariant).
+
+    rays_*: [..., L, 3] unit directions in the world frame; centre_*: [..., 3] camera centres.
+    The official code adds ef_ba without transposing it (rows of ef_ba index view-b tokens),
+    i.e. it averages two fields indexed differently; we transpose so both index (a-token, b-token).
+    """
+    ef_ab = epipolar_field(rays_a, centre_a, rays_b, centre_b, gamma)
+    ef_ba = epipolar_field(rays_b, centre_b, rays_a, centre_a, gamma)
+    return 0.5 * (ef_ab + ef_ba.transpose(-1, -2))
+
+
+def gpe_cosine(gpe_a, gpe_b):
+    """[B, La, Lb] cosine similarity between the GPE outputs [B, L, D] of two views."""
+    return F.normalize(gpe_a, dim=-1) @ F.normalize(gpe_b, dim=-1).transpose(-1, -2)
+
+
+def epipolar_field_loss(gpe_a, gpe_b, field):
+    """L_pos: mean squared error between the GPE cosine matrix and the target field [B, La, Lb]."""
+    cos = gpe_cosine(gpe_a, gpe_b)
+    if cos.shape != field.shape:
+        raise ValueError(f"field: expected shape {tuple(cos.shape)}, got {tuple(field.shape)}")
+    return F.mse_loss(cos, field.to(cos.dtype))
+
+
+def transfusion_loss(heatmaps, target, weight, gpe_out=None, field=None, gpe_weight=1.0):
+    """-> (total, heatmap_loss, gpe_loss) for a batch of view pairs.
+
+    heatmaps/target [B,2,C,h,w], weight [B,2,C]; gpe_out [B,2,L,D] or None; field [B,L,L].
+    The GPE term is skipped (0) when the model has no GPE.
+    """
+    hm_loss = joints_mse(heatmaps, target, weight)
+    if gpe_out is None or field is None or gpe_weight == 0:
+        gpe_loss = heatmaps.new_zeros(())
+    else:
+        if gpe_out.dim() != 4 or gpe_out.shape[1] != 2:
+            raise ValueError(f"gpe_out: expected [B, 2, L, D], got {tuple(gpe_out.shape)}")
+        gpe_loss = epipolar_field_loss(gpe_out[:, 0], gpe_out[:, 1], field)
+    return hm_loss + gpe_weight * gpe_loss, hm_loss, gpe_loss

@@ -1,0 +1,117 @@
+"""PNG plots of training runs and evaluation results (matplotlib, Agg backend: no display)."""
+import csv
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def read_csv(path):
+    """CSV -> dict of float numpy columns ({} if the file is missing or empty)."""
+    if not os.path.isfile(path):
+        return {}
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return {}
+    out = {}
+    for key in rows[0]:
+        vals = []
+        for r in rows:
+            try:
+                vals.append(float(r[key]))
+            except (TypeError, ValueError):
+                vals.append(np.nan)
+        out[key] = np.asarray(vals)
+    return out
+
+
+def _smooth(y, window):
+    if len(y) < window or window <= 1:
+        return y
+    kernel = np.ones(window) / window
+    return np.convolve(y, kernel, mode="valid")
+
+
+def plot_training(run_dirs, out_png, labels=None, smooth=20):
+    """Loss curves (train.csv) and validation metrics (val.csv) of one or several runs."""
+    if isinstance(run_dirs, str):
+        run_dirs = [run_dirs]
+    labels = labels or [os.path.basename(os.path.normpath(d)) for d in run_dirs]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for run, label in zip(run_dirs, labels):
+        tr = read_csv(os.path.join(run, "train.csv"))
+        va = read_csv(os.path.join(run, "val.csv"))
+        if tr:
+            k = min(smooth, max(1, len(tr["step"]) // 5))
+            steps = tr["step"][k - 1:] if len(tr["step"]) >= k else tr["step"]
+            axes[0].plot(steps, _smooth(tr["hm_loss"], k), label=f"{label} train")
+            if np.nanmax(tr["gpe_loss"]) > 0:
+                axes[1].plot(steps, _smooth(tr["gpe_loss"], k), label=f"{label} train")
+        if va:
+            axes[0].plot(va["step"], va["val_hm_loss"], "o--", ms=3, label=f"{label} val")
+            if np.nanmax(va["val_gpe_loss"]) > 0:
+                axes[1].plot(va["step"], va["val_gpe_loss"], "o--", ms=3, label=f"{label} val")
+            axes[2].plot(va["step"], va["val_pck"], "o-", ms=3, label=f"{label} all")
+            axes[2].plot(va["step"], va["val_pck_occluded"], "x:", ms=3, label=f"{label} occluded")
+    axes[0].set_title("heatmap loss (JointsMSE, 2 views)")
+    axes[0].set_yscale("log")
+    axes[1].set_title("epipolar-field GPE loss")
+    axes[2].set_title("validation 2-D PCK (crop px, r = 0.05 x size)")
+    axes[2].set_ylim(0, 1)
+    for ax in axes:
+        ax.set_xlabel("step")
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=80)
+    plt.close(fig)
+    return out_png
+
+
+def plot_per_joint(results, joint_names, out_png, key="mpjpe_per_joint_mm", title="MPJPE per joint"):
+    """Grouped bars of a per-joint metric for several models: results = {label: {key: [J]}}."""
+    labels = list(results)
+    x = np.arange(len(joint_names))
+    width = 0.8 / max(len(labels), 1)
+    fig, ax = plt.subplots(figsize=(11, 3.6))
+    for i, label in enumerate(labels):
+        vals = np.asarray(results[label][key], dtype=float)
+        ax.bar(x + (i - (len(labels) - 1) / 2) * width, vals, width, label=label)
+    ax.set_xticks(x)
+    ax.set_xticklabels(joint_names, rotation=45, fontsize=8)
+    ax.set_ylabel("mm")
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=80)
+    plt.close(fig)
+    return out_png
+
+
+def plot_model_comparison(table, out_png, metrics=("mpjpe_mm", "mpjpe_occluded_mm")):
+    """Bars of overall metrics per (benchmark, model): table = {benchmark: {model: {metric: v}}}."""
+    benches = list(table)
+    fig, axes = plt.subplots(1, len(benches), figsize=(5 * len(benches), 3.6), squeeze=False)
+    for ax, bench in zip(axes[0], benches):
+        models = list(table[bench])
+        x = np.arange(len(models))
+        width = 0.8 / len(metrics)
+        for i, m in enumerate(metrics):
+            vals = [table[bench][k].get(m, np.nan) for k in models]
+            ax.bar(x + (i - (len(metrics) - 1) / 2) * width, vals, width, label=m)
+        ax.set_xticks(x)
+        ax.set_xticklabels(models, rotation=20, fontsize=8)
+        ax.set_title(bench)
+        ax.set_ylabel("mm")
+        ax.grid(axis="y", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=80)
+    plt.close(fig)
+    return out_png

@@ -1,0 +1,302 @@
+"""Training pieces: heatmap targets, losses, and a tiny end-to-end run with checkpoint resume."""
+import csv
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from transfusion_pose import train as train_mod
+from transfusion_pose.camera_model import CameraModel
+from transfusion_pose.crop import Crop
+from transfusion_pose.epipolar_field import epipolar_field
+from transfusion_pose.losses import (epipolar_field_loss, gpe_cosine, joints_mse,
+                                     symmetric_epipolar_target, transfusion_loss)
+from transfusion_pose.skeleton import UNION_JOINTS, UNION_TO_H36M
+from transfusion_pose.targets import gaussian_window, heatmap_targets, supervised_channels
+
+
+# ----------------------------------------------------------------------------------- targets
+
+def test_gaussian_window_is_13x13_sigma2():
+    g = gaussian_window(2.0)
+    assert g.shape == (13, 13)
+    assert g[6, 6] == pytest.approx(1.0)
+    assert g[6, 8] == pytest.approx(np.exp(-4 / 8), rel=1e-6)   # 2 px away, sigma 2
+    assert g[0, 0] == pytest.approx(np.exp(-72 / 8), rel=1e-5)
+
+
+@pytest.mark.parametrize("x,y", [(50.0, 70.0), (49.9, 70.1), (51.9, 65.99), (2.0, 125.9)])
+def test_target_peak_at_official_rounding(x, y):
+    joints = np.zeros((20, 2)) + 64.0
+    joints[3] = (x, y)
+    target, weight = heatmap_targets(joints, 128)
+    assert target.shape == (20, 32, 32)
+    peak = np.unravel_index(np.argmax(target[3]), target[3].shape)
+    assert peak == (int(y / 4 + 0.5), int(x / 4 + 0.5))
+    assert target[3].max() == pytest.approx(1.0)
+    assert weight[3] == 1.0
+
+
+def test_target_window_is_13x13_and_sigma_2():
+    joints = np.full((20, 2), 64.0)
+    target, _ = heatmap_targets(joints, 128)
+    m = target[0]  # centre (16, 16)
+    assert np.count_nonzero(m) == 13 * 13
+    ys, xs = np.nonzero(m)
+    assert (ys.min(), ys.max(), xs.min(), xs.max()) == (10, 22, 10, 22)
+    assert m[16, 18] == pytest.approx(np.exp(-4 / 8), rel=1e-6)
+
+
+def test_target_clipped_at_the_border():
+    joints = np.full((20, 2), 64.0)
+    joints[5] = (0.0, 0.0)  # heatmap pixel (0,0): only the lower-right 7x7 quarter survives
+    target, weight = heatmap_targets(joints, 128)
+    assert weight[5] == 1.0
+    assert np.count_nonzero(target[5]) == 7 * 7
+    assert target[5][0, 0] == pytest.approx(1.0)
+
+
+def test_weights_zero_outside_crop_and_unsupervised():
+    joints = np.full((20, 2), 64.0)
+    joints[1] = (-0.5, 60.0)
+    joints[2] = (60.0, 128.0)
+    joints[4] = (np.nan, 10.0)
+    sup = supervised_channels()
+    target, weight = heatmap_targets(joints, 128, supervised=sup)
+    assert weight[1] == 0 and weight[2] == 0 and weight[4] == 0
+    assert not target[1].any() and not target[2].any()
+    assert list(np.nonzero(weight == 0)[0]) == [1, 2, 4, 8, 10, 13]
+    assert sup.sum() == 17 and list(np.nonzero(sup)[0]) == UNION_TO_H36M
+    assert supervised_channels(20, include_unsupervised_union=True).all()
+
+
+def test_targets_bad_input():
+    with pytest.raises(ValueError, match="joints_crop"):
+        heatmap_targets(np.zeros((20, 3)), 128)
+    with pytest.raises(ValueError, match="image_size"):
+        heatmap_targets(np.zeros((20, 2)), 130)
+
+
+# ------------------------------------------------------------------------------------ losses
+
+def test_joints_mse_hand_made():
+    pred = torch.zeros(1, 2, 4, 4)
+    target = torch.zeros(1, 2, 4, 4)
+    target[0, 0, 1, 1] = 1.0    # joint 0: one wrong pixel -> 1/16
+    pred[0, 1] = 0.5            # joint 1: 16 pixels off by 0.5 -> 0.25
+    w = torch.ones(1, 2)
+    assert float(joints_mse(pred, target, w)) == pytest.approx(1 / 16 + 0.25)
+    w[0, 1] = 0.0
+    assert float(joints_mse(pred, target, w)) == pytest.approx(1 / 16)
+
+
+def test_joints_mse_sums_views():
+    pred = torch.zeros(2, 2, 3, 4, 4)
+    target = torch.zeros(2, 2, 3, 4, 4)
+    target[0, 0, 0] = 1.0  # batch 0, view 0, joint 0 all ones: MSE over (batch 2 x 16 px) = 0.5
+    target[1, 1, 2, 0, 0] = 4.0  # batch 1, view 1, joint 2: 16 / 32 = 0.5
+    w = torch.ones(2, 2, 3)
+    assert float(joints_mse(pred, target, w)) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="weight"):
+        joints_mse(pred, target, torch.ones(2, 3))
+
+
+def _cams():
+    cam_a = CameraModel.from_pose(640, 480, [[500, 0, 320], [0, 500, 240], [0, 0, 1]], np.zeros(5),
+                                  "plumb_bob", [0.0, 0.0, 0.0], [0, 0, 0, 1], "a")
+    # camera b 2 m to the right, turned 30 degrees about y toward the common point
+    s = np.sin(np.radians(-15))
+    c = np.cos(np.radians(-15))
+    cam_b = CameraModel.from_pose(640, 480, [[500, 0, 320], [0, 500, 240], [0, 0, 1]], np.zeros(5),
+                                  "plumb_bob", [2.0, 0.0, 0.0], [0, s, 0, c], "b")
+    return cam_a, cam_b
+
+
+def test_symmetric_field_transposes_ef_ba():
+    cam_a, cam_b = _cams()
+    ra = torch.from_numpy(cam_a.pixel_to_ray(np.random.default_rng(0).uniform(0, 480, (7, 2)))).float()
+    rb = torch.from_numpy(cam_b.pixel_to_ray(np.random.default_rng(1).uniform(0, 480, (5, 2)))).float()
+    ca = torch.tensor(cam_a.C, dtype=torch.float32)
+    cb = torch.tensor(cam_b.C, dtype=torch.float32)
+    sym = symmetric_epipolar_target(ra, ca, rb, cb, 10)
+    assert sym.shape == (7, 5)
+    ef_ab = epipolar_field(ra, ca, rb, cb, 10)
+    ef_ba = epipolar_field(rb, cb, ra, ca, 10)
+    assert torch.allclose(sym, 0.5 * (ef_ab + ef_ba.T))
+    # swapping the views gives the transposed target
+    assert torch.allclose(symmetric_epipolar_target(rb, cb, ra, ca, 10), sym.T)
+
+
+def test_epipolar_field_loss_minimal_at_the_field():
+    torch.manual_seed(0)
+    gpe_a = torch.randn(1, 6, 16)
+    gpe_b = torch.randn(1, 5, 16)
+    cos = gpe_cosine(gpe_a, gpe_b)
+    assert float(epipolar_field_loss(gpe_a, gpe_b, cos)) == pytest.approx(0.0, abs=1e-12)
+    assert float(epipolar_field_loss(gpe_a, gpe_b, cos + 0.1)) == pytest.approx(0.01, rel=1e-5)
+    # gradient descent on the GPE features drives the loss toward 0 for a realisable field
+    field = gpe_cosine(torch.randn(1, 6, 16), torch.randn(1, 5, 16)).detach()
+    a = gpe_a.clone().requires_grad_(True)
+    b = gpe_b.clone().requires_grad_(True)
+    opt = torch.optim.Adam([a, b], lr=0.05)
+    first = float(epipolar_field_loss(a, b, field))
+    for _ in range(200):
+        opt.zero_grad()
+        loss = epipolar_field_loss(a, b, field)
+        loss.backward()
+        opt.step()
+    assert float(loss) < 0.05 * first
+
+
+def test_transfusion_loss_parts():
+    hm = torch.zeros(1, 2, 3, 4, 4)
+    tgt = torch.ones(1, 2, 3, 4, 4)
+    w = torch.ones(1, 2, 3)
+    gpe_out = torch.randn(1, 2, 6, 8)
+    field = gpe_cosine(gpe_out[:, 0], gpe_out[:, 1]) - 0.2
+    total, hml, gpl = transfusion_loss(hm, tgt, w, gpe_out, field, gpe_weight=2.0)
+    assert float(hml) == pytest.approx(6.0)
+    assert float(gpl) == pytest.approx(0.04, rel=1e-4)
+    assert float(total) == pytest.approx(6.08, rel=1e-5)
+    total, _, gpl = transfusion_loss(hm, tgt, w, None, None)
+    assert float(gpl) == 0.0 and float(total) == pytest.approx(6.0)
+
+
+# -------------------------------------------------------------------------- tiny training run
+
+class StubSampler:
+    """Random two-view pairs: a 'person' of bright squares at projected 3-D joints."""
+
+    def __init__(self, seed, image_size=32, **_):
+        self.rng = np.random.default_rng(seed)
+        self.size = image_size
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        rng = self.rng
+        K = [[300, 0, 160], [0, 300, 120], [0, 0, 1]]
+        root = np.array([0.0, 0.0, 4.0]) + rng.normal(0, 0.1, 3)
+        joints = root + rng.normal(0, 0.4, (len(UNION_JOINTS), 3))
+        views = []
+        for i in range(2):
+            ang = np.radians(rng.uniform(-30, 30) + (i * 40 - 20))
+            C = np.array([4 * np.sin(ang), 0.0, 4.0 - 4 * np.cos(ang)])
+            q = [0.0, np.sin(-ang / 2), 0.0, np.cos(-ang / 2)]
+            cam = CameraModel.from_pose(320, 240, K, np.zeros(5), "plumb_bob", C, q, f"c{i}")
+            crop = Crop.from_root(cam, root, self.size)
+            uv = cam.project(joints)
+            img = np.zeros((self.size, self.size, 3), np.uint8)
+            for x, y in crop.to_crop(uv):
+                if 0 <= x < self.size and 0 <= y < self.size:
+                    img[int(y), int(x)] = 255
+            views.append(dict(image=img, camera=cam, crop=crop, joints_2d=uv,
+                              visibility=np.ones(len(UNION_JOINTS), bool)))
+        return {"views": views}
+
+
+TINY = ["--image-size", "32", "--d-model", "32", "--heads", "2", "--layers", "1", "--ffn", "64",
+        "--batch-size", "2", "--workers", "0", "--threads", "1", "--val-pairs", "4",
+        "--export-every", "0", "--no-progress", "--warmup-steps", "0", "--log-every", "1"]
+
+
+def test_tiny_training_runs_and_resumes(tmp_path, monkeypatch):
+    monkeypatch.setattr(train_mod, "make_sampler", lambda seed, size, **kw: StubSampler(seed, size))
+    out = str(tmp_path / "run")
+    args = TINY + ["--out", out, "--steps", "2", "--ckpt-every", "1", "--val-every", "2",
+                   "--cache-dir", str(tmp_path)]
+    assert train_mod.main(args) == 0
+    ckpts = train_mod.checkpoint_paths(os.path.join(out, "checkpoints"))
+    assert [os.path.basename(p) for p in ckpts] == ["step_0000001.pt", "step_0000002.pt"]
+    rows = list(csv.DictReader(open(os.path.join(out, "train.csv"))))
+    assert [int(r["step"]) for r in rows] == [1, 2]
+    assert all(np.isfinite(float(r["loss"])) and float(r["gpe_loss"]) > 0 for r in rows)
+    val = list(csv.DictReader(open(os.path.join(out, "val.csv"))))
+    assert len(val) == 1 and 0.0 <= float(val[0]["val_pck"]) <= 1.0
+    assert os.path.isfile(os.path.join(out, "best.pt"))
+    assert os.path.isfile(os.path.join(out, "model_best.pt"))
+
+    ck = train_mod.load_checkpoint(ckpts[-1])
+    assert ck["step"] == 2
+    # resume to a larger budget: continues at step 2 with the saved weights, ends at 3
+    assert train_mod.main(TINY + ["--out", out, "--steps", "3", "--ckpt-every", "1",
+                                  "--val-every", "0", "--resume"]) == 0
+    ck3 = train_mod.load_checkpoint(train_mod.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
+    assert ck3["step"] == 3
+    key = next(iter(ck["optimizer"]["state"]))  # Adam step count of a trained parameter
+    assert ck3["optimizer"]["state"][key]["step"] == ck["optimizer"]["state"][key]["step"] + 1
+    assert ck3["scheduler"]["last_epoch"] == 3
+    rows = list(csv.DictReader(open(os.path.join(out, "train.csv"))))
+    assert [int(r["step"]) for r in rows] == [1, 2, 3]
+
+
+def test_training_decreases_loss_on_a_fixed_batch():
+    torch.manual_seed(0)
+    from transfusion_pose.model import TransFusion, TransFusionConfig
+    cfg = TransFusionConfig(image_size=32, d_model=32, heads=2, layers=1, ffn=64)
+    model = TransFusion(cfg)
+    sampler = StubSampler(3, 32)
+    sup = supervised_channels()
+    batch = train_mod.collate([train_mod.make_example(train_mod.sample_views(next(sampler)), 32,
+                                                      "pair", sup) for _ in range(2)])
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    field = symmetric_epipolar_target(batch["rays_world"][:, 0], batch["centres"][:, 0],
+                                      batch["rays_world"][:, 1], batch["centres"][:, 1])
+    losses = []
+    for _ in range(3):
+        hm, g = model(batch["images"], batch["rays"])
+        loss, _, _ = transfusion_loss(hm, batch["target"], batch["weight"], g, field)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    assert losses[2] < losses[0]
+
+
+def test_make_example_geometry():
+    sampler = StubSampler(5, 32)
+    views = train_mod.sample_views(next(sampler))
+    ex = train_mod.make_example(views, 32, "pair", supervised_channels(),
+                                np.random.default_rng(0), (0.9, 1.1), 0.05)
+    assert ex.images.shape == (2, 3, 32, 32) and ex.rays.shape == (2, 16, 3)
+    assert np.allclose(np.linalg.norm(ex.rays, axis=-1), 1, atol=1e-5)
+    # pair-frame rays are a rotation of the world rays: same pairwise angles
+    assert np.allclose(ex.rays[0] @ ex.rays[1].T, ex.rays_world[0] @ ex.rays_world[1].T, atol=1e-5)
+    assert ex.target.shape == (2, 20, 8, 8) and ex.weight.shape == (2, 20)
+    assert not np.allclose(ex.rays, ex.rays_world)
+
+
+# ------------------------------------------------------------------------------- evaluation
+
+def test_evaluate_poses_hand_made():
+    from transfusion_pose.evaluate import evaluate_poses, jdr_threshold, markdown_table
+    J = 17
+    gt3 = np.zeros((J, 3))
+    gt = {"joint_names": None, "frames": [
+        {"id": 0, "joints_3d": gt3.tolist(),
+         "views": {"c": {"joints_2d": [[10, 10]] * J, "visible": [True] * J}}},
+        {"id": 1, "joints_3d": gt3.tolist(),
+         "views": {"c": {"joints_2d": [[10, 10]] * J, "visible": [False] + [True] * (J - 1)}}}]}
+    p0 = gt3.copy()
+    p0[:, 0] = 0.010          # 10 mm everywhere
+    p1 = gt3.copy()
+    p1[:, 1] = 0.030          # 30 mm, one joint missing
+    p1 = p1.tolist()
+    p1[5] = None
+    pred = {"frames": [
+        {"id": 0, "joints_3d": p0.tolist(), "views": {"c": {"joints_2d": [[10, 16]] * J}}},
+        {"id": 1, "joints_3d": p1, "views": {"c": {"joints_2d": [[10, 17]] * J}}},
+        {"id": 7, "joints_3d": p0.tolist()}]}
+    m = evaluate_poses(pred, gt, jdr_threshold(128))
+    assert jdr_threshold(256) == pytest.approx(12.8)
+    assert m["frames"] == 2 and m["unmatched_frames"] == 1 and m["missing_joints"] == 1
+    assert m["mpjpe_mm"] == pytest.approx(20.0)
+    assert m["mpjpe_occluded_mm"] == pytest.approx(30.0) and m["occluded_frames"] == 1
+    assert m["mpjpe_per_joint_mm"][5] == pytest.approx(10.0)
+    assert m["mpjpe_per_joint_mm"][0] == pytest.approx(20.0)
+    assert m["jdr"] == pytest.approx(0.5)          # 6 px hits (<= 6.4), 7 px misses
+    assert m["jdr_visible"] == pytest.approx(16 / 17 * 0.5 + 1 / 17 * 1.0)
+    table = markdown_table({"bench": {"m": m}})
+    assert "| m | 20.0 | 30.0 | 50.0 |" in table
