@@ -11,7 +11,8 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 
-from transfusion_pose.export import GPE_FRAMES, CheckpointError, convert_checkpoint  # noqa: E402
+from transfusion_pose.export import (EXPORT_GRAPHS, GPE_FRAMES, CheckpointError,  # noqa: E402
+                                     convert_checkpoint)
 
 
 def main(argv=None):
@@ -24,6 +25,8 @@ def main(argv=None):
     parser.add_argument("--no-fusion", action="store_true",
                         help="single-view TransPose checkpoint (views do not attend to each other)")
     parser.add_argument("--heads", type=int, default=8, help="attention heads (official 8)")
+    parser.add_argument("--graph", choices=sorted(EXPORT_GRAPHS), default="fast",
+                        help="traced graph: fast (oneDNN rewrites, default) or reference (model forward)")
     parser.add_argument("--provenance", default="{}",
                         help="JSON object stored as metadata provenance (training data, steps, ...)")
     args = parser.parse_args(argv)
@@ -36,7 +39,7 @@ def main(argv=None):
     try:
         metadata = convert_checkpoint(args.checkpoint, args.out, image_size=args.image_size,
                                       gpe_frame=args.gpe_frame, fusion=not args.no_fusion,
-                                      heads=args.heads, provenance=provenance)
+                                      heads=args.heads, provenance=provenance, graph=args.graph)
     except (CheckpointError, ValueError) as exc:
         print(f"convert_checkpoint: error: {exc}", file=sys.stderr)
         return 2

@@ -11,7 +11,8 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 
-from transfusion_pose.export import (GPE_FRAMES, CheckpointError, export_torchscript,  # noqa: E402
+from transfusion_pose.export import (EXPORT_GRAPHS, GPE_FRAMES, CheckpointError,  # noqa: E402
+                                     export_torchscript,
                                      model_from_state_dict, read_checkpoint_state_dict)
 from transfusion_pose.model import (ATTENTION_MODES, GPE_MODES, TransFusion,  # noqa: E402
                                     TransFusionConfig, randomize_weights)
@@ -28,6 +29,8 @@ def main(argv=None):
     parser.add_argument("--no-fusion", action="store_true", help="single-view TransPose baseline")
     parser.add_argument("--attention", choices=ATTENTION_MODES, default="mha",
                         help="attention implementation traced into the archive (same weights)")
+    parser.add_argument("--graph", choices=sorted(EXPORT_GRAPHS), default="fast",
+                        help="traced graph: fast (oneDNN rewrites, default) or reference (model forward)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random weights")
     parser.add_argument("--weights", default=None, help="state_dict / checkpoint to load instead")
     parser.add_argument("--provenance", default="{}", help="JSON object stored in the metadata")
@@ -49,7 +52,8 @@ def main(argv=None):
         else:
             model = randomize_weights(TransFusion(config), args.seed).eval()
             provenance.setdefault("source", f"random weights, seed {args.seed} (not trained)")
-        export_torchscript(model, config, args.out, gpe_frame=gpe_frame, provenance=provenance)
+        export_torchscript(model, config, args.out, gpe_frame=gpe_frame, provenance=provenance,
+                           graph=args.graph)
     except (CheckpointError, ValueError) as exc:
         print(f"export_model: error: {exc}", file=sys.stderr)
         return 2

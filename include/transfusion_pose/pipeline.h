@@ -57,6 +57,7 @@ class PairFusion {
   const NetworkMetadata& metadata() const;
   int imageSize() const;
   const PairFusionOptions& options() const { return options_; }
+  void setOptions(const PairFusionOptions& options) { options_ = options; }
 
   struct StageTimes {
     double crop_ms = 0, rays_ms = 0, normalise_ms = 0, inference_ms = 0, decode_ms = 0, total_ms = 0;

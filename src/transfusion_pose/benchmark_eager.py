@@ -21,7 +21,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from transfusion_pose.export import export_torchscript, load_eager_from_export, load_exported
+from transfusion_pose.export import (EXPORT_GRAPHS, export_torchscript, load_eager_from_export,
+                                    load_exported)
 from transfusion_pose.model import (ATTENTION_MODES, TransFusion, TransFusionConfig, count_flops,
                                     preprocess_crops, randomize_weights)
 
@@ -72,13 +73,13 @@ def heatmap_argmax(heatmaps):
     return heatmaps.reshape(heatmaps.shape[0], heatmaps.shape[1], -1).argmax(axis=2)
 
 
-def write_fixture(directory, image_size, seed, attention="mha", channels=20):
+def write_fixture(directory, image_size, seed, attention="mha", channels=20, graph="fast"):
     os.makedirs(directory, exist_ok=True)
     config = TransFusionConfig(image_size=image_size, channels=channels, attention=attention)
     torch.manual_seed(seed)
     model = randomize_weights(TransFusion(config), seed).eval()
     model_path = os.path.join(directory, MODEL_FILE)
-    export_torchscript(model, config, model_path, gpe_frame="world",
+    export_torchscript(model, config, model_path, gpe_frame="world", graph=graph,
                        provenance={"source": f"random weights, seed {seed} (parity fixture)"})
     crops = synthetic_crops(image_size, seed)
     for name, img in zip(CROP_FILES, crops):
@@ -92,7 +93,7 @@ def write_fixture(directory, image_size, seed, attention="mha", channels=20):
         heatmaps, _ = eager(preprocess_crops(crops)[None], torch.from_numpy(rays)[None])
     heatmaps = heatmaps[0].numpy().astype(np.float32)
     heatmaps.tofile(os.path.join(directory, EAGER_HEATMAPS_FILE))
-    info = {"model": MODEL_FILE, "image_size": image_size, "channels": config.channels,
+    info = {"model": MODEL_FILE, "graph": graph, "image_size": image_size, "channels": config.channels,
             "heatmap_size": config.heatmap_size, "tokens_per_view": config.tokens_per_view,
             "crops": list(CROP_FILES), "rays": RAYS_FILE, "heatmaps": EAGER_HEATMAPS_FILE,
             "heatmap_abs_max": float(np.abs(heatmaps).max()),
@@ -151,13 +152,15 @@ def main(argv=None):
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--attention", choices=("as-exported",) + ATTENTION_MODES, default="mha",
                         help="eager attention implementation (default mha, the reference path)")
+    parser.add_argument("--graph", choices=sorted(EXPORT_GRAPHS), default="fast",
+                        help="exported graph of the fixture model (default fast)")
     parser.add_argument("--report", help="write the timing report JSON here (default: stdout)")
     args = parser.parse_args(argv)
     try:
         if args.write_fixture:
             attention = "mha" if args.attention == "as-exported" else args.attention
             info = write_fixture(args.write_fixture, args.image_size, args.seed, attention,
-                                 args.channels)
+                                 args.channels, args.graph)
             print(json.dumps(info))
             return 0
         if not args.inputs:

@@ -7,7 +7,6 @@ The camera frame is the ROS optical frame (x right, y down, z forward). ``projec
 (k1 k2 p1 p2 k3 k4 k5 k6) models; ``undistort`` is its inverse.
 """
 import numpy as np
-import cv2
 
 DISTORTION_SIZES = {"plumb_bob": 5, "rational_polynomial": 8}
 
@@ -204,7 +203,10 @@ class CameraModel:
         # The inverse of K is exact; only the lens model needs solving.
         xd = (uv[:, 0] - self.K[0, 2]) / self.K[0, 0]
         yd = (uv[:, 1] - self.K[1, 2]) / self.K[1, 1]
-        x, y = xd.copy(), yd.copy()
+        return self._newton_undistort(xd, yd, xd.copy(), yd.copy())
+
+    def _newton_undistort(self, xd, yd, x, y):
+        """Solve distort(x, y) = (xd, yd) by Newton's method from the start values x, y."""
         active = np.arange(x.size)
         for _ in range(_NEWTON_MAX_ITER):
             xa, ya = x[active], y[active]

@@ -10,11 +10,13 @@ calls optimize_for_inference after loading instead.
 import collections
 import datetime
 import json
+import math
 import os
 import warnings
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 
 from transfusion_pose import skeleton
 from transfusion_pose.model import (HEATMAP_STRIDE, IMAGENET_MEAN, IMAGENET_STD, TOKEN_STRIDE,
@@ -31,7 +33,7 @@ class CheckpointError(ValueError):
 
 
 class TwoViewExport(nn.Module):
-    """The exported signature: one pair of views, batch folded away."""
+    """The exported signature: one pair of views, batch folded away; the model's own forward."""
 
     def __init__(self, model):
         super().__init__()
@@ -40,6 +42,103 @@ class TwoViewExport(nn.Module):
     def forward(self, images, rays):
         heatmaps, _ = self.model(images.unsqueeze(0), rays.unsqueeze(0))
         return heatmaps[0]
+
+
+def _onednn_linear(x, weight, bias):
+    # oneDNN GEMM: on the reference stack aten's fp32 GEMM goes to OpenBLAS with AVX2 kernels,
+    # while oneDNN JIT-compiles for the CPU it runs on (AVX-512 there), ~1.6x faster.
+    return torch._C._nn.mkldnn_linear(x.to_mkldnn(), weight, bias).to_dense()
+
+
+class FastTwoViewExport(nn.Module):
+    """Same signature, parameters and maths as TwoViewExport, rewritten for CPU inference.
+
+    * every Linear through oneDNN (see _onednn_linear);
+    * attention one head at a time, QK^T and AV as oneDNN matmuls with the softmax applied to
+      the oneDNN tensor, so only one head's [N,N] scores exists at a time (peak memory / cache);
+    * ConvTranspose2d(k4,s2,p1) + BN as four 2x2 "phase" convolutions with the BN folded in,
+      interleaved into the 2x output: oneDNN convolutions instead of slow_conv_transpose2d.
+    Results differ from the reference graph only by float32 summation order (~1e-6).
+    Inference only (mkldnn ops have no autograd here); rebuild the eager model for training.
+    """
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+        deconv, bn = model.deconv_layers[0], model.deconv_layers[1]
+        if deconv.kernel_size != (4, 4) or deconv.stride != (2, 2) or deconv.padding != (1, 1):
+            raise ValueError("model: the fast graph needs the official ConvTranspose2d(k4, s2, p1)")
+        with torch.no_grad():
+            scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+            self.register_buffer("deconv_shift", (bn.bias - bn.running_mean * scale).clone())
+            weight = deconv.weight  # [in, out, 4, 4]
+            # Output row 2i+a takes input rows (i-1, i) with kernel rows (3, 1) for a=0 and rows
+            # (i, i+1) with kernel rows (2, 0) for a=1; the same holds for columns.
+            taps = ([3, 1], [2, 0])
+            for a in (0, 1):
+                for b in (0, 1):
+                    k = weight[:, :, taps[a]][:, :, :, taps[b]].permute(1, 0, 2, 3)
+                    self.register_buffer(f"deconv_phase_{a}{b}",
+                                         (k * scale[:, None, None, None]).contiguous())
+
+    def _attention(self, mha, query, value):
+        n, e = query.shape
+        heads = mha.num_heads
+        dh = e // heads
+        w, b = mha.in_proj_weight, mha.in_proj_bias
+        qk = _onednn_linear(query, w[: 2 * e], b[: 2 * e])
+        v = _onednn_linear(value, w[2 * e:], b[2 * e:])
+        q = qk[:, :e] / math.sqrt(dh)
+        outs = []
+        for h in range(heads):
+            cols = slice(h * dh, (h + 1) * dh)
+            scores = torch._C._nn.mkldnn_linear(q[:, cols].contiguous().to_mkldnn(),
+                                                qk[:, e:][:, cols].contiguous(), None)
+            attn = torch.softmax(scores, -1)
+            outs.append(torch._C._nn.mkldnn_linear(attn, v[:, cols].t().contiguous(), None).to_dense())
+        return _onednn_linear(torch.cat(outs, 1), mha.out_proj.weight, mha.out_proj.bias)
+
+    def _encoder(self, tokens, pos):
+        for layer in self.model.global_encoder.layers:
+            attn = self._attention(layer.self_attn, tokens + pos, tokens)
+            tokens = layer.norm1(tokens + attn)
+            hidden = F.relu(_onednn_linear(tokens, layer.linear1.weight, layer.linear1.bias))
+            tokens = layer.norm2(tokens + _onednn_linear(hidden, layer.linear2.weight,
+                                                         layer.linear2.bias))
+        return tokens
+
+    def _deconv_bn_relu(self, x):
+        v, d, n, _ = x.shape
+        phases = []
+        for a in (0, 1):
+            for b in (0, 1):
+                padded = F.pad(x, (1 - b, b, 1 - a, a))  # the two input taps of this phase
+                phases.append(F.conv2d(padded, getattr(self, f"deconv_phase_{a}{b}")))
+        y = torch.stack(phases, 2).reshape(v, d, 2, 2, n, n)
+        y = y.permute(0, 1, 4, 2, 5, 3).reshape(v, d, 2 * n, 2 * n)  # interleave rows, columns
+        return F.relu(y + self.deconv_shift.view(1, -1, 1, 1))
+
+    def forward(self, images, rays):
+        m = self.model
+        cfg = m.config
+        n = cfg.tokens_per_side
+        tokens = n * n
+        d = cfg.d_model
+        views = images.shape[0]
+        feat = m.backbone_forward(images).flatten(2).permute(0, 2, 1)  # [V, L, d]
+        pos = m.pos_embedding.reshape(1, tokens, d)
+        if m.pos_3d_linear is not None:
+            pos = pos + m.pos_3d_linear(F.normalize(rays, p=2, dim=-1, eps=1e-12))
+        pos = pos.expand(views, tokens, d)
+        if cfg.fusion:
+            out = self._encoder(feat.reshape(views * tokens, d), pos.reshape(views * tokens, d))
+        else:
+            out = torch.cat([self._encoder(feat[i], pos[i]) for i in range(views)], 0)
+        x = out.reshape(views, tokens, d).permute(0, 2, 1).reshape(views, d, n, n)
+        return m.final_layer(self._deconv_bn_relu(x))
+
+
+EXPORT_GRAPHS = {"reference": TwoViewExport, "fast": FastTwoViewExport}
 
 
 def default_union_to_h36m(channels):
@@ -51,7 +150,7 @@ def default_union_to_h36m(channels):
                      f"(defaults exist for {len(skeleton.UNION_JOINTS)} and {len(skeleton.JOINTS)})")
 
 
-def build_metadata(config, gpe_frame, provenance=None, union_to_h36m=None):
+def build_metadata(config, gpe_frame, provenance=None, union_to_h36m=None, graph="fast"):
     if gpe_frame not in GPE_FRAMES:
         raise ValueError(f"gpe_frame: expected one of {GPE_FRAMES}, got {gpe_frame!r}")
     if (config.gpe == "none") != (gpe_frame == "none"):
@@ -75,6 +174,7 @@ def build_metadata(config, gpe_frame, provenance=None, union_to_h36m=None):
         "gpe_frame": gpe_frame,
         "fusion": bool(config.fusion),
         "config": config.to_dict(),
+        "graph": graph,
         "provenance": dict(provenance or {}),
     }
 
@@ -88,8 +188,15 @@ def example_inputs(config, seed=0):
     return images, rays / rays.norm(dim=-1, keepdim=True)
 
 
-def export_torchscript(model, config, path, gpe_frame="world", provenance=None, union_to_h36m=None):
-    """Trace `model` (eval mode) into a TorchScript archive at `path` with metadata.json."""
+def export_torchscript(model, config, path, gpe_frame="world", provenance=None, union_to_h36m=None,
+                       graph="fast"):
+    """Trace `model` (eval mode) into a TorchScript archive at `path` with metadata.json.
+
+    graph='fast' (default) traces FastTwoViewExport, 'reference' the model's own forward; both
+    take the same inputs and give the same heatmaps to float32 rounding.
+    """
+    if graph not in EXPORT_GRAPHS:
+        raise ValueError(f"graph: expected one of {sorted(EXPORT_GRAPHS)}, got {graph!r}")
     if not isinstance(model, TransFusion):
         raise ValueError(f"model: expected a TransFusion, got {type(model).__name__}")
     if model.config != config:
@@ -97,15 +204,22 @@ def export_torchscript(model, config, path, gpe_frame="world", provenance=None, 
     provenance = dict(provenance or {})
     provenance.setdefault("exported_utc", datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ"))
     provenance.setdefault("torch", torch.__version__)
-    metadata = build_metadata(config, gpe_frame, provenance, union_to_h36m)
+    metadata = build_metadata(config, gpe_frame, provenance, union_to_h36m, graph)
     was_training = model.training
     model.eval()
-    wrapper = TwoViewExport(model).eval()
+    wrapper = EXPORT_GRAPHS[graph](model).eval()
     try:
         with torch.no_grad(), warnings.catch_warnings():
             # nn.MultiheadAttention's Python-side checks and our shape checks become constants.
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
-            traced = torch.jit.trace(wrapper, example_inputs(config))
+            inputs = example_inputs(config)
+            # Own check instead of check_trace (which re-traces): the graph must reproduce the
+            # reference forward of the model on the example inputs.
+            traced = torch.jit.trace(wrapper, inputs, check_trace=False)
+            expected = TwoViewExport(model)(*inputs)
+            error = (traced(*inputs) - expected).abs().max().item()
+            if not error <= 1e-3 * max(1.0, expected.abs().max().item()):
+                raise ValueError(f"graph: traced {graph!r} graph deviates from the model by {error:.3g}")
     finally:
         model.train(was_training)
     directory = os.path.dirname(os.path.abspath(path))
@@ -217,7 +331,7 @@ def config_for_checkpoint(state_dict, image_size=256, fusion=True, heads=8, **ov
 
 
 def convert_checkpoint(checkpoint_path, out_path, image_size=256, gpe_frame="world", fusion=True,
-                       heads=8, provenance=None):
+                       heads=8, provenance=None, graph="fast"):
     """Official .pth/.pth.tar -> exported TorchScript archive. Returns the metadata written."""
     state = read_checkpoint_state_dict(checkpoint_path)
     config = config_for_checkpoint(state, image_size=image_size, fusion=fusion, heads=heads)
@@ -226,4 +340,5 @@ def convert_checkpoint(checkpoint_path, out_path, image_size=256, gpe_frame="wor
     model = model_from_state_dict(state, config, checkpoint_path)
     info = {"source": os.path.abspath(checkpoint_path), "converted_by": "convert_checkpoint"}
     info.update(provenance or {})
-    return export_torchscript(model, config, out_path, gpe_frame=gpe_frame, provenance=info)
+    return export_torchscript(model, config, out_path, gpe_frame=gpe_frame, provenance=info,
+                              graph=graph)

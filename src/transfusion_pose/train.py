@@ -1,7 +1,7 @@
 """Train TransFusion on synthetic view pairs from random rigs (CLI: scripts/train.py --help).
 
 One step = a batch of view pairs drawn by the synth PairSampler (2-8 camera rigs, occluders,
-appearance jitter), re-cropped with scale/translation jitter, turned into official targets
+appearance/colour jitter, crops rendered with scale/translation jitter), turned into official targets
 (targets.py) and optimised with JointsMSE + the epipolar-field GPE loss (losses.py), Adam 1e-3
 with x0.1 step decays at fractions of the step budget.
 
@@ -68,62 +68,32 @@ class PairExample:
     occluded: np.ndarray      # [2,C] bool, joint hidden by an occluder or the body
 
 
-def _field(view, *names):
-    for name in names:
-        if isinstance(view, dict) and name in view:
-            return view[name]
-        if hasattr(view, name):
-            return getattr(view, name)
-    raise ValueError(f"sample: view has none of the fields {names}")
-
-
 def sample_views(sample):
-    """The two views of a PairSampler item, as a list of dicts with the fields we use."""
-    views = _field(sample, "views") if not isinstance(sample, (list, tuple)) else sample
+    """The two views of a PairSampler item, as dicts with image, camera, crop, joints, visible."""
+    views = sample["views"] if isinstance(sample, dict) else sample
     if len(views) != 2:
         raise ValueError(f"sample: expected 2 views, got {len(views)}")
     out = []
     for v in views:
-        crop = _field(v, "crop")
-        if not isinstance(crop, Crop):
-            centre, side = crop
-            crop = None if centre is None else (np.asarray(centre, np.float64), float(side))
-        out.append(dict(image=np.asarray(_field(v, "image", "crop_image")),
-                        camera=_field(v, "camera"),
-                        crop=crop,
-                        joints_image=np.asarray(_field(v, "joints_2d", "joints_image"), np.float64),
-                        visible=np.asarray(_field(v, "visibility", "visible"), bool)))
+        missing = [k for k in ("image", "camera", "center", "side", "joints_2d", "visible") if k not in v]
+        if missing:
+            raise ValueError(f"sample: view lacks {missing}")
+        out.append(dict(image=np.asarray(v["image"]), camera=v["camera"],
+                        crop=(np.asarray(v["center"], np.float64), float(v["side"])),
+                        joints_image=np.asarray(v["joints_2d"], np.float64),
+                        visible=np.asarray(v["visible"], bool)))
     return out
 
 
-def jitter_crop(image, crop, rng, scale_range, shift):
-    """Re-crop a crop image with a random zoom s (side * s) and shift (fraction of the side).
-
-    Exact composition new.affine o old.inverse_affine, so joints stay consistent; parts outside
-    the old crop come out black (the sampler's margin is small, so keep s near 1).
-    """
-    s = rng.uniform(*scale_range)
-    t = rng.uniform(-shift, shift, size=2) * crop.side
-    new = Crop(crop.center + t, crop.side * s, crop.size)
-    a = np.vstack([new.affine(), [0, 0, 1]]) @ np.vstack([crop.inverse_affine(), [0, 0, 1]])
-    warped = cv2.warpAffine(image, a[:2], (crop.size, crop.size), flags=cv2.INTER_LINEAR,
-                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    return warped, new
-
-
-def make_example(views, image_size, gpe_frame, supervised, rng=None, scale_range=(1.0, 1.0),
-                 shift=0.0, gamma=10):
-    """PairExample from two sample views; rng=None disables the crop jitter (validation)."""
+def make_example(views, image_size, gpe_frame, supervised):
+    """PairExample from two sample views (crop jitter is the sampler's: it renders the jittered
+    crop itself, so no black borders appear)."""
     images, crops, cams = [], [], []
     for v in views:
         image = v["image"]
-        crop = v["crop"]
-        if not isinstance(crop, Crop):
-            crop = Crop(crop[0], crop[1], image_size)
+        crop = v["crop"] if isinstance(v["crop"], Crop) else Crop(v["crop"][0], v["crop"][1], image_size)
         if image.shape[:2] != (image_size, image_size):
             raise ValueError(f"image_size: sampler crops are {image.shape[:2]}, expected {image_size}")
-        if rng is not None and (scale_range != (1.0, 1.0) or shift > 0):
-            image, crop = jitter_crop(image, crop, rng, scale_range, shift)
         images.append(image)
         crops.append(crop)
         cams.append(v["camera"])
@@ -159,12 +129,102 @@ def collate(examples):
 
 
 def make_sampler(seed, image_size, **kwargs):
-    from transfusion_pose.synth import PairSampler  # heavy import (renderer) only when needed
+    from transfusion_pose.synth.sample import PairSampler  # heavy import only when needed
     return PairSampler(seed, image_size=image_size, **kwargs)
 
 
+class SampleCache:
+    """Rendered samples on disk, keyed by (sampler seed, index): variants trained later reuse the
+    exact pairs the first run rendered (same data, and rendering is ~40% of a step's CPU).
+
+    A sample is a pure function of (seed, index), so a cache hit equals a fresh render. A lock
+    file marks a sample being rendered by another run; stale locks (> 120 s) are ignored.
+    """
+
+    LOCK_TIMEOUT_S = 120.0
+
+    def __init__(self, directory, sampler):
+        self.dir = directory
+        self.sampler = sampler
+        if directory:
+            os.makedirs(directory, exist_ok=True)
+
+    def _path(self, i):
+        return os.path.join(self.dir, f"{i // 1000:05d}", f"{i:08d}.npz")
+
+    def get(self, i):
+        if not self.dir:
+            return self.sampler.sample(i)
+        path = self._path(i)
+        lock = path + ".lock"
+        deadline = time.time() + self.LOCK_TIMEOUT_S
+        while True:
+            if os.path.isfile(path):
+                try:
+                    return self.load(path)
+                except Exception:  # a torn/corrupt file: render again
+                    break
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            try:
+                fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+                os.close(fd)
+                break
+            except FileExistsError:
+                try:
+                    stale = time.time() - os.path.getmtime(lock) > self.LOCK_TIMEOUT_S
+                except OSError:
+                    stale = False
+                if stale or time.time() > deadline:
+                    break
+                time.sleep(0.2)
+        try:
+            sample = self.sampler.sample(i)
+            self.save(path, sample)
+        finally:
+            if os.path.exists(lock):
+                os.remove(lock)
+        return sample
+
+    @staticmethod
+    def save(path, sample):
+        arrays = {}
+        for k, v in enumerate(sample["views"]):
+            cam = v["camera"]
+            ok, png = cv2.imencode(".png", v["image"])
+            if not ok:
+                raise ValueError(f"sample: view {k} image cannot be PNG-encoded")
+            arrays.update({f"v{k}_png": png.reshape(-1), f"v{k}_center": v["center"],
+                           f"v{k}_side": np.float64(v["side"]), f"v{k}_joints_2d": v["joints_2d"],
+                           f"v{k}_visible": v["visible"], f"v{k}_K": cam.K, f"v{k}_D": cam.D,
+                           f"v{k}_R": cam.R, f"v{k}_C": cam.C,
+                           f"v{k}_wh": np.array([cam.width, cam.height]),
+                           f"v{k}_meta": np.array([cam.name, cam.distortion_model])})
+        arrays["joints_3d"] = sample["joints_3d"]
+        tmp = path + ".tmp.npz"
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+
+    @staticmethod
+    def load(path):
+        from transfusion_pose.camera_model import CameraModel
+        with np.load(path) as z:
+            views = []
+            for k in range(2):
+                name, model = (str(x) for x in z[f"v{k}_meta"])
+                w, h = (int(x) for x in z[f"v{k}_wh"])
+                cam = CameraModel(w, h, z[f"v{k}_K"], z[f"v{k}_D"], model, z[f"v{k}_R"],
+                                  z[f"v{k}_C"], name)
+                views.append({"image": cv2.imdecode(z[f"v{k}_png"], cv2.IMREAD_COLOR),
+                              "camera": cam, "center": z[f"v{k}_center"],
+                              "side": float(z[f"v{k}_side"]), "joints_2d": z[f"v{k}_joints_2d"],
+                              "visible": z[f"v{k}_visible"]})
+            return {"views": views, "joints_3d": z["joints_3d"]}
+
+
 class PairStream(torch.utils.data.IterableDataset):
-    """Endless batches from the PairSampler; deterministic in (seed, start_step)."""
+    """Batches from step `start_step` on: batch s holds samples s*B .. s*B+B-1 of the training
+    sampler, so the stream (and a resumed run's) is a pure function of (seed, step); with several
+    workers, worker w makes the batches s = w mod W (the DataLoader interleaves them in order)."""
 
     def __init__(self, args, start_step):
         super().__init__()
@@ -173,41 +233,40 @@ class PairStream(torch.utils.data.IterableDataset):
 
     def __iter__(self):
         a = self.args
-        if torch.utils.data.get_worker_info() is not None:
+        info = torch.utils.data.get_worker_info()
+        wid, nworkers = (0, 1) if info is None else (info.id, info.num_workers)
+        if info is not None:
             # Ctrl-C reaches the whole process group: only the main process checkpoints and stops.
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             torch.set_num_threads(1)
         cv2.setNumThreads(1)
-        # A resumed run draws a new (deterministic) stream instead of replaying the first steps.
-        seed = a.seed * 1000 + self.start_step // max(a.ckpt_every, 1)
-        if seed >= VAL_SEED_BASE:
-            raise ValueError(f"seed: training seed {seed} reaches the validation range")
-        sampler = iter(make_sampler(seed, a.image_size))
-        rng = np.random.default_rng(seed)
+        sampler = make_sampler(a.seed, a.image_size, scale_jitter=a.scale_jitter,
+                               shift_jitter=a.shift_jitter)
+        cache = SampleCache(a.sample_cache, sampler)
         supervised = supervised_channels(a.channels, a.supervise_all_channels)
+        step = self.start_step + wid
         while True:
-            batch = [make_example(sample_views(next(sampler)), a.image_size, a.gpe_frame,
-                                  supervised, rng, (a.scale_min, a.scale_max), a.shift, a.gamma)
-                     for _ in range(a.batch_size)]
+            batch = [make_example(sample_views(cache.get(step * a.batch_size + k)), a.image_size,
+                                  a.gpe_frame, supervised) for k in range(a.batch_size)]
             yield collate(batch)
+            step += nworkers
 
 
 def validation_set(args, cache_dir):
-    """The fixed held-out pairs (seed VAL_SEED_BASE), cached as npz and shared by all variants.
-
-    Cached per GPE frame since the GPE input rays differ; images/targets are identical.
-    """
+    """The fixed held-out pairs (seed VAL_SEED_BASE, no crop jitter), cached as npz and shared by
+    all variants. Cached per GPE frame since the GPE input rays differ; the images are identical."""
     os.makedirs(cache_dir, exist_ok=True)
     sup = "all" if args.supervise_all_channels else "17"
     path = os.path.join(cache_dir, f"val_{args.val_pairs}_{args.image_size}_{args.gpe_frame}_{sup}.npz")
     if os.path.isfile(path):
         with np.load(path) as z:
             return {k: torch.from_numpy(z[k]) for k in z.files}
-    sampler = iter(make_sampler(VAL_SEED_BASE, args.image_size))
+    sampler = make_sampler(VAL_SEED_BASE, args.image_size, scale_jitter=0.0, shift_jitter=0.0)
     supervised = supervised_channels(args.channels, args.supervise_all_channels)
     from tqdm import tqdm
-    examples = [make_example(sample_views(next(sampler)), args.image_size, args.gpe_frame, supervised)
-                for _ in tqdm(range(args.val_pairs), desc="validation pairs", leave=False)]
+    examples = [make_example(sample_views(sampler.sample(i)), args.image_size, args.gpe_frame,
+                             supervised)
+                for i in tqdm(range(args.val_pairs), desc="validation pairs", leave=False)]
     batch = collate(examples)
     tmp = path + ".tmp.npz"
     np.savez_compressed(tmp, **{k: v.numpy() for k, v in batch.items()})
@@ -353,9 +412,13 @@ def build_parser():
     p.add_argument("--gpe-loss-weight", type=float, default=1.0)
     p.add_argument("--supervise-all-channels", action="store_true",
                    help="also supervise union channels 8/10/13 (thorax, upper_neck, head_top)")
-    p.add_argument("--scale-min", type=float, default=0.85, help="crop zoom jitter, side x [min,max]")
-    p.add_argument("--scale-max", type=float, default=1.1)
-    p.add_argument("--shift", type=float, default=0.08, help="crop shift jitter, fraction of the side")
+    p.add_argument("--scale-jitter", type=float, default=0.1,
+                   help="crop side x U(1-s, 1+s), rendered by the sampler (no rotation)")
+    p.add_argument("--shift-jitter", type=float, default=0.05,
+                   help="crop centre + U(-t, t) x side, rendered by the sampler")
+    p.add_argument("--sample-cache", default=None,
+                   help="rendered-sample cache shared by runs (default runs/samples_seed<seed>_<size>; "
+                        "'' disables)")
     p.add_argument("--d-model", type=int, default=256)
     p.add_argument("--heads", type=int, default=8)
     p.add_argument("--layers", type=int, default=3)
@@ -386,13 +449,17 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     if args.steps <= 0 or args.batch_size <= 0:
         raise ValueError("steps/batch-size: expected positive integers")
-    if not (0 < args.scale_min <= args.scale_max):
-        raise ValueError(f"scale-min/scale-max: expected 0 < min <= max, got {args.scale_min}, {args.scale_max}")
+    if not 0 <= args.seed < VAL_SEED_BASE:
+        raise ValueError(f"seed: training seeds must lie in [0, {VAL_SEED_BASE}) (validation and "
+                         "benchmark rigs use the seeds above)")
     variant = VARIANTS[args.variant]
     args.gpe_frame = variant["gpe_frame"]
     args.channels = len(UNION_JOINTS)
     args.out = args.out or os.path.join("runs", args.variant)
     args.cache_dir = args.cache_dir or os.path.dirname(os.path.abspath(args.out))
+    if args.sample_cache is None:
+        args.sample_cache = os.path.join(args.cache_dir, f"samples_seed{args.seed}_{args.image_size}_"
+                                         f"j{args.scale_jitter:g}_{args.shift_jitter:g}")
     ckpt_dir = os.path.join(args.out, "checkpoints")
     os.makedirs(ckpt_dir, exist_ok=True)
     torch.set_num_threads(args.threads)
@@ -433,8 +500,9 @@ def main(argv=None):
                                          num_workers=args.workers,
                                          persistent_workers=args.workers > 0)
     from tqdm import tqdm
+    # In a log file (nohup) a bar line every minute is enough.
     bar = tqdm(total=args.steps, initial=step, desc=args.variant, disable=args.no_progress,
-               dynamic_ncols=True)
+               dynamic_ncols=True, mininterval=0.5 if sys.stderr.isatty() else 60)
     elapsed_before = 0.0
     rows = list(csv.DictReader(open(train_log.path)))
     if rows:

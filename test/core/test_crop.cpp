@@ -2,10 +2,12 @@
 // reference §3.1 and the warp.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
 #include "transfusion_pose/crop.h"
+#include "transfusion_pose/rig.h"
 
 using transfusion_pose::CameraIntrinsics;
 using transfusion_pose::CameraModel;
@@ -13,7 +15,15 @@ using transfusion_pose::Crop;
 
 namespace {
 
-// Reference §8: H36M S9 cam1 with a synthetic root.
+// Reference §8's synthetic root: its crop numbers are reproduced to every quoted digit by the
+// H36M S9 cam1 box rule around (-0.2, 0.3, 0.9) m (world, metres).
+Crop s9RootCrop(int size) {
+  const transfusion_pose::Rig rig = transfusion_pose::loadRig(
+      std::string(TRANSFUSION_POSE_SOURCE_DIR) + "/config/rigs/h36m_s9.yaml");
+  return Crop::fromRoot(rig.camera("cam1").model(), Eigen::Vector3d(-0.2, 0.3, 0.9), size);
+}
+
+// The centre and scale as reference §8 quotes them (rounded).
 Crop referenceCrop(int size = 256) {
   return Crop(Eigen::Vector2d(518.02, 455.64), 2.2151 * 200.0, size);
 }
@@ -32,19 +42,49 @@ CameraModel testCamera() {
 
 }  // namespace
 
-TEST(Crop, OfficialAffineCoefficients) {
-  const cv::Matx23d A = referenceCrop().affine();
+TEST(Crop, ReferenceAffineOfTheS9SyntheticRoot) {
+  const Crop crop = s9RootCrop(256);
+  EXPECT_NEAR(crop.center().x(), 518.02, 5e-3);
+  EXPECT_NEAR(crop.center().y(), 455.64, 5e-3);
+  EXPECT_NEAR(crop.scale(), 2.2151, 5e-5);
+  const cv::Matx23d A = crop.affine();
   EXPECT_NEAR(A(0, 0), 0.5778568, 2e-4);
   EXPECT_NEAR(A(0, 1), 0.0, 1e-12);
   EXPECT_NEAR(A(0, 2), -171.34032, 2e-4);
   EXPECT_NEAR(A(1, 0), 0.0, 1e-12);
   EXPECT_NEAR(A(1, 1), 0.5778567, 2e-4);
   EXPECT_NEAR(A(1, 2), -135.29623, 2e-4);
-  // The float32 points make it differ from the closed form by ~3e-5 px, not more.
+  // Inverse of the 64-px (heatmap) affine: slope w/64 = 6.9221.
+  const cv::Matx23d inv = s9RootCrop(64).inverseAffine();
+  EXPECT_NEAR(inv(0, 0), 6.9221, 2e-4);
+  EXPECT_NEAR(inv(1, 1), 6.9221, 2e-4);
+  EXPECT_NEAR(inv(0, 0), crop.side() / 64.0, 1e-5);
+}
+
+TEST(Crop, OfficialAffineCoefficients) {
+  const cv::Matx23d A = referenceCrop().affine();
+  // Reference §8: [[0.5778568, 0, -171.34032], [0, 0.5778567, -135.29623]]. The slope agrees to
+  // 2e-4. Its inputs are quoted rounded (centre to 0.01 px, scale to 1e-4, i.e. side to 0.01 px),
+  // which moves the translation by up to a*0.005 + cx*a*0.01/side ~ 1e-2, so that is the
+  // tolerance there (observed 1.4e-3 and 3.7e-3).
+  EXPECT_NEAR(A(0, 0), 0.5778568, 2e-4);
+  EXPECT_NEAR(A(1, 1), 0.5778567, 2e-4);
+  EXPECT_NEAR(A(0, 1), 0.0, 1e-12);
+  EXPECT_NEAR(A(1, 0), 0.0, 1e-12);
+  EXPECT_NEAR(A(0, 2), -171.34032, 1e-2);
+  EXPECT_NEAR(A(1, 2), -135.29623, 1e-2);
+  // Exactly the official float32 path for these inputs (the official get_affine_transform
+  // re-done in numpy + cv2.getAffineTransform).
+  EXPECT_NEAR(A(0, 0), 0.5778519902348163, 1e-12);
+  EXPECT_NEAR(A(1, 1), 0.5778519902348163, 1e-12);
+  EXPECT_NEAR(A(0, 2), -171.33889926761123, 1e-9);
+  EXPECT_NEAR(A(1, 2), -135.29248929522046, 1e-9);
+  // The float32 points make it differ from the closed form by ~1e-5 px, not more.
   const double a = 256.0 / 443.02;
   EXPECT_NEAR(A(0, 0), a, 1e-6);
   EXPECT_NEAR(A(0, 2), 128.0 - 518.02 * a, 1e-4);
   EXPECT_NEAR(A(1, 2), 128.0 - 455.64 * a, 1e-4);
+  EXPECT_GT(std::abs(A(0, 2) - (128.0 - 518.02 * a)), 1e-7);  // ...and it really is float32
 }
 
 TEST(Crop, InverseAffineOf64PixelMapHasSlopeSideOver64) {
@@ -52,6 +92,8 @@ TEST(Crop, InverseAffineOf64PixelMapHasSlopeSideOver64) {
   const cv::Matx23d inv = crop.inverseAffine();
   EXPECT_NEAR(inv(0, 0), 443.02 / 64.0, 1e-5);
   EXPECT_NEAR(inv(0, 0), 6.9221, 1e-4);
+  EXPECT_NEAR(inv(0, 0), 6.922187805175781, 1e-12);  // official float32 path (numpy + cv2)
+  EXPECT_NEAR(inv(0, 2), 296.510009765625, 1e-9);
   EXPECT_NEAR(inv(1, 1), 443.02 / 64.0, 1e-5);
   EXPECT_NEAR(inv(0, 2), 518.02 - 32 * 443.02 / 64.0, 1e-4);
   EXPECT_NEAR(inv(1, 2), 455.64 - 32 * 443.02 / 64.0, 1e-4);
@@ -155,4 +197,9 @@ TEST(Crop, WarpSamplesTheImageThroughTheInverseAffine) {
   crop.warp(image, out);
   EXPECT_EQ(out.data, data);
   EXPECT_THROW(crop.warp(cv::Mat(), out), std::invalid_argument);
+}
+
+int main(int argc, char** argv) {
+  ::testing::InitGoogleTest(&argc, argv);
+  return RUN_ALL_TESTS();
 }

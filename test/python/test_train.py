@@ -166,17 +166,14 @@ def test_transfusion_loss_parts():
 # -------------------------------------------------------------------------- tiny training run
 
 class StubSampler:
-    """Random two-view pairs: a 'person' of bright squares at projected 3-D joints."""
+    """Random two-view pairs: a 'person' of bright pixels at projected 3-D joints."""
 
     def __init__(self, seed, image_size=32, **_):
-        self.rng = np.random.default_rng(seed)
+        self.seed = seed
         self.size = image_size
 
-    def __iter__(self):
-        return self
-
-    def __next__(self):
-        rng = self.rng
+    def sample(self, index):
+        rng = np.random.default_rng([self.seed, index])
         K = [[300, 0, 160], [0, 300, 120], [0, 0, 1]]
         root = np.array([0.0, 0.0, 4.0]) + rng.normal(0, 0.1, 3)
         joints = root + rng.normal(0, 0.4, (len(UNION_JOINTS), 3))
@@ -192,9 +189,9 @@ class StubSampler:
             for x, y in crop.to_crop(uv):
                 if 0 <= x < self.size and 0 <= y < self.size:
                     img[int(y), int(x)] = 255
-            views.append(dict(image=img, camera=cam, crop=crop, joints_2d=uv,
-                              visibility=np.ones(len(UNION_JOINTS), bool)))
-        return {"views": views}
+            views.append(dict(image=img, camera=cam, center=crop.center, side=crop.side,
+                              joints_2d=uv, visible=rng.random(len(UNION_JOINTS)) > 0.2))
+        return {"views": views, "joints_3d": joints}
 
 
 TINY = ["--image-size", "32", "--d-model", "32", "--heads", "2", "--layers", "1", "--ffn", "64",
@@ -207,6 +204,7 @@ def test_tiny_training_runs_and_resumes(tmp_path, monkeypatch):
     out = str(tmp_path / "run")
     args = TINY + ["--out", out, "--steps", "2", "--ckpt-every", "1", "--val-every", "2",
                    "--cache-dir", str(tmp_path)]
+    cache = tmp_path / "samples_seed0_32_j0.1_0.05"
     assert train_mod.main(args) == 0
     ckpts = train_mod.checkpoint_paths(os.path.join(out, "checkpoints"))
     assert [os.path.basename(p) for p in ckpts] == ["step_0000001.pt", "step_0000002.pt"]
@@ -217,12 +215,14 @@ def test_tiny_training_runs_and_resumes(tmp_path, monkeypatch):
     assert len(val) == 1 and 0.0 <= float(val[0]["val_pck"]) <= 1.0
     assert os.path.isfile(os.path.join(out, "best.pt"))
     assert os.path.isfile(os.path.join(out, "model_best.pt"))
+    assert len(list(cache.glob("*/*.npz"))) == 4  # 2 steps x 2 pairs rendered once, cached
 
     ck = train_mod.load_checkpoint(ckpts[-1])
     assert ck["step"] == 2
     # resume to a larger budget: continues at step 2 with the saved weights, ends at 3
     assert train_mod.main(TINY + ["--out", out, "--steps", "3", "--ckpt-every", "1",
-                                  "--val-every", "0", "--resume"]) == 0
+                                  "--val-every", "0", "--resume", "--cache-dir", str(tmp_path)]) == 0
+    assert len(list(cache.glob("*/*.npz"))) == 6
     ck3 = train_mod.load_checkpoint(train_mod.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
     assert ck3["step"] == 3
     key = next(iter(ck["optimizer"]["state"]))  # Adam step count of a trained parameter
@@ -239,8 +239,8 @@ def test_training_decreases_loss_on_a_fixed_batch():
     model = TransFusion(cfg)
     sampler = StubSampler(3, 32)
     sup = supervised_channels()
-    batch = train_mod.collate([train_mod.make_example(train_mod.sample_views(next(sampler)), 32,
-                                                      "pair", sup) for _ in range(2)])
+    batch = train_mod.collate([train_mod.make_example(train_mod.sample_views(sampler.sample(i)), 32,
+                                                      "pair", sup) for i in range(2)])
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     field = symmetric_epipolar_target(batch["rays_world"][:, 0], batch["centres"][:, 0],
                                       batch["rays_world"][:, 1], batch["centres"][:, 1])
@@ -257,15 +257,27 @@ def test_training_decreases_loss_on_a_fixed_batch():
 
 def test_make_example_geometry():
     sampler = StubSampler(5, 32)
-    views = train_mod.sample_views(next(sampler))
-    ex = train_mod.make_example(views, 32, "pair", supervised_channels(),
-                                np.random.default_rng(0), (0.9, 1.1), 0.05)
+    views = train_mod.sample_views(sampler.sample(0))
+    ex = train_mod.make_example(views, 32, "pair", supervised_channels())
     assert ex.images.shape == (2, 3, 32, 32) and ex.rays.shape == (2, 16, 3)
     assert np.allclose(np.linalg.norm(ex.rays, axis=-1), 1, atol=1e-5)
     # pair-frame rays are a rotation of the world rays: same pairwise angles
     assert np.allclose(ex.rays[0] @ ex.rays[1].T, ex.rays_world[0] @ ex.rays_world[1].T, atol=1e-5)
     assert ex.target.shape == (2, 20, 8, 8) and ex.weight.shape == (2, 20)
     assert not np.allclose(ex.rays, ex.rays_world)
+    assert np.array_equal(ex.occluded[0], ~views[0]["visible"])
+
+
+def test_sample_cache_round_trip(tmp_path):
+    sampler = StubSampler(7, 32)
+    cache = train_mod.SampleCache(str(tmp_path), sampler)
+    fresh = cache.get(3)
+    again = train_mod.SampleCache.load(str(tmp_path / "00000" / "00000003.npz"))
+    for a, b in zip(fresh["views"], again["views"]):
+        assert np.array_equal(a["image"], b["image"])
+        assert np.allclose(a["camera"].K, b["camera"].K) and np.allclose(a["camera"].R, b["camera"].R)
+        assert a["camera"].name == b["camera"].name
+        assert np.allclose(a["joints_2d"], b["joints_2d"]) and a["side"] == b["side"]
 
 
 # ------------------------------------------------------------------------------- evaluation

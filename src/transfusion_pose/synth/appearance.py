@@ -15,7 +15,16 @@ CLOTH_KINDS = ("solid", "stripes", "checker", "plaid", "noise", "camo", "dots", 
 
 
 def tileable_noise(rng, size, beta=2.0, low_cut=1.0):
-    """(size, size) float32 noise in [0, 1] with a 1/f^beta spectrum; periodic, so it tiles."""
+    """(size, size) float32 noise in [0, 1] with a 1/f^beta spectrum; periodic, so it tiles.
+
+    Smooth noise (beta >= 1.5) is made at 64 x 64 and upsampled (periodically): its energy is
+    in the low frequencies anyway, and the FFT of big textures dominated the scene cost."""
+    if beta >= 1.5 and size > 64:
+        small = tileable_noise(rng, 64, beta, low_cut)
+        wrapped = np.pad(small, 2, mode="wrap")
+        up = cv2.resize(wrapped, None, fx=size / 64, fy=size / 64, interpolation=cv2.INTER_CUBIC)
+        off = int(round(2 * size / 64))
+        return np.clip(up[off:off + size, off:off + size], 0, 1)
     white = rng.standard_normal((size, size))
     f = np.fft.fftfreq(size) * size
     fr = np.sqrt(f[:, None] ** 2 + f[None, :] ** 2)
@@ -107,9 +116,12 @@ def cloth_texture(rng, size=64, kind=None, colours=None):
 
 @dataclass
 class Material:
-    """A tileable texture spread over ``tile_m`` metres of surface."""
-    texture: np.ndarray  # (S, S, 3) float32 BGR
+    """A tileable texture spread over ``tile_m`` metres of surface, shifted by ``offset`` metres
+    and multiplied by ``tint`` (so one shared texture can serve many materials)."""
+    texture: np.ndarray  # (S, S, 3) float32 BGR; never modified (it may be shared)
     tile_m: float
+    tint: np.ndarray = None    # (3,) BGR multipliers, default none
+    offset: tuple = (0.0, 0.0)
 
     def sample(self, uv):
         """(M,3) colours at (M,2) surface coordinates in metres (bilinear, wrapping)."""
@@ -117,14 +129,44 @@ class Material:
         if m == 0:
             return np.zeros((0, 3), np.float32)
         s = self.texture.shape[0]
-        px = np.mod(uv * (s / self.tile_m), s).astype(np.float32)
+        px = np.mod((uv + self.offset) * (s / self.tile_m), s).astype(np.float32)
         cols = 1024  # cv2.remap maps must stay below 32767 columns
         rows = -(-m // cols)
         pad = rows * cols - m
         mx = np.pad(px[:, 0], (0, pad)).reshape(rows, cols)
         my = np.pad(px[:, 1], (0, pad)).reshape(rows, cols)
         out = cv2.remap(self.texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-        return out.reshape(-1, 3)[:m]
+        out = out.reshape(-1, 3)[:m]
+        return out * self.tint if self.tint is not None else out
+
+
+class TextureBank:
+    """Textures made once and reused: making textures is the costly part of a random world.
+
+    Entry k of a kind is a pure function of (seed, kind, k), so samples stay deterministic
+    whatever order they are drawn in. draw() returns a Material around a random entry with a
+    random tint, scale and offset, which multiplies the variety at no cost."""
+
+    KINDS = {"cloth": 1, "floor": 2, "wall": 3}
+
+    def __init__(self, seed=0, entries=48, makers=None):
+        if entries < 1:
+            raise ValueError(f"TextureBank: entries must be >= 1, got {entries}")
+        self.seed, self.entries = int(seed), int(entries)
+        self.makers = makers or {}
+        self._store = {}
+
+    def texture(self, kind, k):
+        key = (kind, k)
+        if key not in self._store:
+            rng = np.random.default_rng([self.seed, self.KINDS[kind], k])
+            self._store[key] = self.makers[kind](rng)
+        return self._store[key]
+
+    def draw(self, rng, kind, tint=0.15, scale=(0.7, 1.4)):
+        tex, tile_m = self.texture(kind, int(rng.integers(self.entries)))
+        t = rng.uniform(1 - tint, 1 + tint, 3).astype(np.float32) * rng.uniform(0.8, 1.15)
+        return Material(tex, tile_m * rng.uniform(*scale), t, tuple(rng.uniform(0, 10, 2)))
 
 
 @dataclass
@@ -138,13 +180,22 @@ class BodyAppearance:
     bald: bool
 
 
-def sample_body_appearance(rng):
+def _cloth_entry(rng):
+    return cloth_texture(rng), rng.uniform(0.15, 0.6)
+
+
+def sample_body_appearance(rng, bank=None):
+    """Clothes, skin and hair of one person; clothes come from ``bank`` if given."""
     skin = random_colour(rng, "skin")
     skin_tex = _mix(skin, skin * 0.9, tileable_noise(rng, 32, 1.5))
     shoes = random_colour(rng) * rng.uniform(0.3, 1.0)
+    if bank is not None:
+        top, bottom = bank.draw(rng, "cloth"), bank.draw(rng, "cloth")
+    else:
+        top, bottom = Material(*_cloth_entry(rng)), Material(*_cloth_entry(rng))
     materials = {
-        "top": Material(cloth_texture(rng), rng.uniform(0.15, 0.6)),
-        "bottom": Material(cloth_texture(rng), rng.uniform(0.15, 0.6)),
+        "top": top,
+        "bottom": bottom,
         "shoes": Material(cloth_texture(rng, 32, "solid", [shoes] * 3), 0.3),
         "skin": Material(skin_tex.astype(np.float32), 0.2),
     }

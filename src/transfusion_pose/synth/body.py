@@ -230,8 +230,5 @@ def _translate(solid, shift):
 
 def joint_owners(body, margin=0.003):
     """For each union joint, the indices of the parts that contain it (ray-visibility owners)."""
-    owners = []
-    for j in range(body.joints.shape[0]):
-        owners.append([i for i, p in enumerate(body.parts)
-                       if p.solid.inside(body.joints[j:j + 1], margin)[0]])
-    return owners
+    inside = np.stack([p.solid.inside(body.joints, margin) for p in body.parts])  # (parts, J)
+    return [np.flatnonzero(inside[:, j]).tolist() for j in range(body.joints.shape[0])]

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from .appearance import Material, cloth_texture, random_colour, tileable_noise
+from .appearance import Material, TextureBank, cloth_texture, random_colour, tileable_noise
 from .primitives import Box, Cylinder
 
 FLOOR, CEILING, WALL_X0, WALL_X1, WALL_Y0, WALL_Y1 = range(6)
@@ -75,7 +75,9 @@ class Room:
         if surface == CEILING:
             return self.ceiling.sample(np.stack([x, y], axis=1))
         along = y if surface in (WALL_X0, WALL_X1) else x
-        return self.walls[surface - WALL_X0].sample(np.stack([along, self.height - z], axis=1))
+        wall = self.walls[surface - WALL_X0]
+        # wall textures run from z = tile_m (row 0) down to the floor (last row)
+        return wall.sample(np.stack([along, wall.tile_m - z], axis=1))
 
     def contains(self, p, margin=0.0):
         return (self.x0 + margin < p[0] < self.x1 - margin and
@@ -126,13 +128,14 @@ def floor_texture(rng, size=256):
         w = (((x // cell) + (y // cell)) % 2).astype(np.float32)
         tex = c1 * (1 - w[..., None]) + c2 * w[..., None]
         tex = tex * (0.9 + 0.2 * noise)[..., None]
-    return Material(np.clip(tex, 0, 1).astype(np.float32), rng.uniform(0.8, 3.0)), kind
+    return np.clip(tex, 0, 1).astype(np.float32), rng.uniform(0.8, 3.0)
 
 
-def wall_texture(rng, height, size=512):
-    """One wall: painted, brick or wallpaper, with posters, a skirting board and a door-like
-    panel, over a period of several metres so it does not visibly repeat."""
-    period = rng.uniform(4.0, 8.0)
+def wall_texture(rng, size=512):
+    """One wall: painted, brick or wallpaper, with posters and a skirting board, over a period of
+    4.6-8 m (more than any room height) so it does not visibly repeat. Row 0 is z = period,
+    the last row the floor."""
+    period = rng.uniform(4.6, 8.0)
     px_per_m = size / period
     base = random_colour(rng, "wall")
     kind = ["paint", "brick", "paper"][rng.integers(3)]
@@ -154,19 +157,18 @@ def wall_texture(rng, height, size=512):
     else:
         tex = base * (0.9 + 0.15 * noise)[..., None]
     tex = np.ascontiguousarray(tex, np.float32)
-    # v runs down from the ceiling (texture row 0 = ceiling height); u along the wall
-    for _ in range(rng.integers(0, 5)):  # posters, pictures, shelves
+    for _ in range(rng.integers(0, 5)):  # posters, pictures, shelves between 0.6 and 2.6 m
         w, h = rng.uniform(0.3, 1.5) * px_per_m, rng.uniform(0.3, 1.2) * px_per_m
         u0 = rng.uniform(0, size - w)
-        v0 = rng.uniform(0.3, max(0.4, height - 1.0 - h / px_per_m)) * px_per_m
-        u0, v0, u1, v1 = int(u0), int(v0), int(u0 + w), int(min(size, v0 + h))
-        if v1 <= v0 or u1 <= u0:
+        bottom_z = rng.uniform(0.6, 2.6 - h / px_per_m) if h / px_per_m < 2.0 else 0.6
+        v1 = int(size - bottom_z * px_per_m)
+        u0, v0, u1 = int(u0), int(v1 - h), int(u0 + w)
+        if v1 <= v0 or u1 <= u0 or v0 < 0:
             continue
         tex[v0:v1, u0:u1] = cv2.resize(cloth_texture(rng, 32), (u1 - u0, v1 - v0))
-    skirting = int(max(0.0, height - rng.uniform(0.05, 0.15)) * px_per_m)
-    if skirting < size:
-        tex[skirting:] = random_colour(rng, "wall") * 0.7
-    return Material(np.clip(tex, 0, 1).astype(np.float32), period)
+    skirting = int(size - rng.uniform(0.05, 0.15) * px_per_m)
+    tex[skirting:] = random_colour(rng, "wall") * 0.7
+    return np.clip(tex, 0, 1).astype(np.float32), period
 
 
 def sample_light(rng):
@@ -177,22 +179,31 @@ def sample_light(rng):
                  np.clip(tint, 0.85, 1.15).astype(np.float32))
 
 
-def _object_material(rng):
+def _object_material(rng, bank=None):
     if rng.random() < 0.5:
         c = random_colour(rng)
-        tex = cloth_texture(rng, 32, "solid", [c, c, c])
-    else:
-        tex = cloth_texture(rng, 64)
-    return Material(tex, rng.uniform(0.3, 1.5))
+        return Material(np.full((8, 8, 3), c, np.float32), 1.0)
+    if bank is not None:
+        return bank.draw(rng, "cloth", scale=(1.0, 4.0))
+    return Material(cloth_texture(rng, 64), rng.uniform(0.3, 1.5))
+
+
+def scene_bank(seed=0, entries=48):
+    """A TextureBank with floor, wall and cloth textures for sample_scene/sample_body_appearance
+    (walls at 256 px, enough for training crops)."""
+    return TextureBank(seed, entries, {"floor": floor_texture,
+                                       "wall": lambda r: wall_texture(r, 256),
+                                       "cloth": lambda r: (cloth_texture(r), r.uniform(0.15, 0.6))})
 
 
 def sample_scene(rng, cameras_xyz, centre=(0.0, 0.0), area_radius=1.5, n_occluders=(0, 4),
-                 keep_out=(), n_furniture=(0, 6)):
+                 keep_out=(), n_furniture=(0, 6), bank=None):
     """A random room enclosing the cameras, with occluders in the capture area.
 
     cameras_xyz: (N,3) camera centres (the room must contain them); centre, area_radius: the
     capture area on the floor; n_occluders: int or (low, high) inclusive; keep_out: [(xy, r)]
-    discs no occluder may overlap (the person, for one)."""
+    discs no occluder may overlap (the person, for one); bank: a TextureBank (scene_bank) to
+    draw textures from instead of making new ones (much faster)."""
     cams = np.atleast_2d(np.asarray(cameras_xyz, dtype=np.float64))
     if area_radius < 0:
         raise ValueError(f"sample_scene: area_radius must be >= 0, got {area_radius}")
@@ -207,11 +218,15 @@ def sample_scene(rng, cameras_xyz, centre=(0.0, 0.0), area_radius=1.5, n_occlude
     lo = lo - rng.uniform(0.4, 3.0, 2)
     hi = hi + rng.uniform(0.4, 3.0, 2)
     height = max(cams[:, 2].max() + rng.uniform(0.2, 1.0), rng.uniform(2.6, 4.5))
-    floor, _ = floor_texture(rng)
+    if bank is not None:
+        floor = bank.draw(rng, "floor")
+        walls = [bank.draw(rng, "wall", scale=(1.0, 1.0)) for _ in range(4)]
+    else:
+        floor = Material(*floor_texture(rng))
+        walls = [Material(*wall_texture(rng)) for _ in range(4)]
     ceil_c = random_colour(rng, "wall") * rng.uniform(0.8, 1.1)
     ceiling = Material(cloth_texture(rng, 64, ["solid", "checker"][rng.integers(2)],
                                      [ceil_c, ceil_c * 0.8, ceil_c]), rng.uniform(0.6, 2.4))
-    walls = [wall_texture(rng, height) for _ in range(4)]
     if rng.random() < 0.6:  # most rooms have one paint colour on all walls
         walls = [walls[0]] * 4
     room = Room(lo[0], hi[0], lo[1], hi[1], height, floor, ceiling, walls)
@@ -234,7 +249,7 @@ def sample_scene(rng, cameras_xyz, centre=(0.0, 0.0), area_radius=1.5, n_occlude
         r = solid.radius if isinstance(solid, Cylinder) else float(np.linalg.norm(solid.half[:2]))
         if not free(xy, r) or not room.contains([xy[0], xy[1], 0.1], margin=r):
             continue
-        scene.objects.append(SceneObject(solid, _object_material(rng), True))
+        scene.objects.append(SceneObject(solid, _object_material(rng, bank), True))
         blocked.append((xy, r))
         placed += 1
     # furniture along the walls: clutter for the background, rarely in the way
@@ -253,7 +268,7 @@ def sample_scene(rng, cameras_xyz, centre=(0.0, 0.0), area_radius=1.5, n_occlude
             xy[1] = hi[1] - inset
         solid = _random_solid(rng, xy, small=False, max_height=height - 0.1)
         if free(xy, 0.3):
-            scene.objects.append(SceneObject(solid, _object_material(rng), False))
+            scene.objects.append(SceneObject(solid, _object_material(rng, bank), False))
     return scene
 
 

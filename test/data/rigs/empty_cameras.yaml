@@ -1,0 +1,4 @@
+# Invalid: an empty camera list.
+world_frame: world
+cameras: []
+pairs: []

@@ -1,0 +1,3 @@
+# Invalid: no cameras key.
+world_frame: world
+pairs: [[left, right]]

@@ -1,0 +1,3 @@
+# Invalid: the document is a list, not a mapping.
+- world_frame: world
+- cameras: []
