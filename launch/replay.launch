@@ -4,6 +4,8 @@
   <arg name="loop" default="false"/>
   <arg name="rate" default="1.0"/>
   <arg name="delay" default="2.0"/>
+  <!-- extra rosbag play arguments, e.g. the wait-for-subscribers flag (tests) or a topics list -->
+  <arg name="play_args" default=""/>
   <arg name="rig" default="$(find transfusion_pose)/config/rigs/h36m_s9.yaml"/>
   <arg name="model" default="$(find transfusion_pose)/models/transfusion_pose.pt"/>
   <arg name="rviz" default="false"/>
@@ -16,8 +18,10 @@
   <arg name="output" default="screen"/>
 
   <param name="use_sim_time" value="true"/>
-  <node pkg="rosbag" type="play" name="rosbag_play" output="$(arg output)"
-        args="--clock -d $(arg delay) -r $(arg rate) $(eval '--loop' if str(loop).lower() in ('true', '1') else '') $(arg bag)"/>
+  <node if="$(arg loop)" pkg="rosbag" type="play" name="rosbag_play" output="$(arg output)"
+        args="--clock --loop -d $(arg delay) -r $(arg rate) $(arg play_args) $(arg bag)"/>
+  <node unless="$(arg loop)" pkg="rosbag" type="play" name="rosbag_play" output="$(arg output)"
+        args="--clock -d $(arg delay) -r $(arg rate) $(arg play_args) $(arg bag)"/>
 
   <include file="$(find transfusion_pose)/launch/transfusion_pose.launch">
     <arg name="rig" value="$(arg rig)"/>

@@ -91,18 +91,21 @@ def main():
             for i in tqdm(range(args.samples), desc="rendering", unit="sample")]
     width = max(r.shape[1] for r in rows)
     sheet = np.vstack([np.pad(r, ((0, 2), (0, width - r.shape[1]), (0, 0))) for r in rows])
-    # 64 levels per channel: invisible here, but sensor noise then compresses far better
-    sheet = (sheet // 4) * 4 + 2
-    scale = 1.0
+    # fewer grey levels first (sensor noise is what makes the PNG big), then smaller tiles
+    scale, levels = 1.0, 4
     while True:
         img = sheet if scale == 1.0 else cv2.resize(sheet, None, fx=scale, fy=scale,
                                                     interpolation=cv2.INTER_AREA)
+        img = (img // levels) * levels + levels // 2
         ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
         if not ok:
             sys.exit("render_preview: PNG encoding failed")
         if len(buf) <= args.max_kb * 1024 or scale < 0.3:
             break
-        scale *= 0.9
+        if levels < 8:
+            levels = 8
+        else:
+            scale *= 0.9
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "wb") as f:
         f.write(buf.tobytes())

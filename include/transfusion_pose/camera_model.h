@@ -38,7 +38,8 @@ class CameraModel {
   Eigen::Isometry3d worldTcam() const;
 
   Eigen::Vector3d toCamera(const Eigen::Vector3d& X_world) const;
-  // Distorted pixel of a world point (same as cv::projectPoints).
+  // Distorted pixel of a world point (same as cv::projectPoints). Both projections return NaN for
+  // points on or behind the camera plane (camera z <= 0), which have no image.
   Eigen::Vector2d project(const Eigen::Vector3d& X_world) const;
   // Pinhole pixel without distortion.
   Eigen::Vector2d projectPinhole(const Eigen::Vector3d& X_world) const;

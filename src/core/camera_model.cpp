@@ -64,14 +64,15 @@ CameraModel::CameraModel(const CameraIntrinsics& intrinsics, const Eigen::Isomet
                          const std::string& name)
     : name_(name), intrinsics_(intrinsics) {
   if (intrinsics.width <= 0 || intrinsics.height <= 0)
-    fail(name, "image size", "width and height must be positive, got " +
-                                 std::to_string(intrinsics.width) + "x" +
-                                 std::to_string(intrinsics.height));
+    fail(name, "image size",
+         "width and height must be positive, got " + std::to_string(intrinsics.width) + "x" +
+             std::to_string(intrinsics.height));
   const Eigen::Matrix3d& K = intrinsics.K;
   if (!K.allFinite()) fail(name, "K", "camera matrix has non-finite entries");
   if (!(K(0, 0) > 0) || !(K(1, 1) > 0))
-    fail(name, "K", "focal lengths must be positive, got fx=" + std::to_string(K(0, 0)) +
-                        " fy=" + std::to_string(K(1, 1)));
+    fail(name, "K",
+         "focal lengths must be positive, got fx=" + std::to_string(K(0, 0)) +
+             " fy=" + std::to_string(K(1, 1)));
   if (K(1, 0) != 0 || K(2, 0) != 0 || K(2, 1) != 0 || std::abs(K(2, 2) - 1) > 1e-12)
     fail(name, "K", "camera matrix must be upper triangular with K(2,2) = 1");
 

@@ -60,7 +60,8 @@ std::vector<Eigen::Vector2d> tokenGrid(int size, int stride) {
   std::vector<Eigen::Vector2d> grid;
   grid.reserve(static_cast<size_t>(n) * n);
   for (int row = 0; row < n; ++row)
-    for (int col = 0; col < n; ++col) grid.emplace_back(stride * col + offset, stride * row + offset);
+    for (int col = 0; col < n; ++col)
+      grid.emplace_back(stride * col + offset, stride * row + offset);
   return grid;
 }
 
@@ -114,7 +115,8 @@ void cropRaysOfficial(const CameraModel& camera, const Crop& crop, int stride, c
     // model then subtracts the float32 centre and normalises in float32 (F.normalize, eps 1e-12).
     const double xn = (pixels[t].x() - K(0, 2)) / K(0, 0);
     const double yn = (pixels[t].y() - K(1, 2)) / K(1, 1);
-    const Eigen::Vector3d point_mm = camera.R().transpose() * Eigen::Vector3d(xn, yn, 1.0) + centre_mm;
+    const Eigen::Vector3d point_mm =
+        camera.R().transpose() * Eigen::Vector3d(xn, yn, 1.0) + centre_mm;
     const Eigen::Vector3f v = point_mm.cast<float>() - centre_f;
     const float norm = std::max(std::sqrt(v.x() * v.x() + v.y() * v.y() + v.z() * v.z()), 1e-12f);
     float* row = out.ptr<float>(static_cast<int>(t));

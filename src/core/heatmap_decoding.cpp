@@ -24,14 +24,14 @@ std::vector<Joint2D> decodeHeatmaps(const float* heatmaps, int channels, int hei
                                     bool subpixel) {
   if (!heatmaps) throw std::invalid_argument("decodeHeatmaps: heatmaps is null");
   if (channels <= 0 || height <= 0 || width <= 0)
-    throw std::invalid_argument("decodeHeatmaps: channels, height and width must be positive, got " +
-                                std::to_string(channels) + " x " + std::to_string(height) + " x " +
-                                std::to_string(width));
+    throw std::invalid_argument(
+        "decodeHeatmaps: channels, height and width must be positive, got " +
+        std::to_string(channels) + " x " + std::to_string(height) + " x " + std::to_string(width));
   for (size_t j = 0; j < union_to_h36m.size(); ++j)
     if (union_to_h36m[j] < 0 || union_to_h36m[j] >= channels)
-      throw std::invalid_argument("decodeHeatmaps: union_to_h36m[" + std::to_string(j) + "] = " +
-                                  std::to_string(union_to_h36m[j]) + " is not a channel of " +
-                                  std::to_string(channels));
+      throw std::invalid_argument("decodeHeatmaps: union_to_h36m[" + std::to_string(j) +
+                                  "] = " + std::to_string(union_to_h36m[j]) +
+                                  " is not a channel of " + std::to_string(channels));
 
   // Official transform_preds: heatmap index i sits at crop coordinate i * size / width, so
   // X = cx + (x - width/2) * side / width; y uses the same (width) factor as the official affine.
@@ -58,7 +58,8 @@ std::vector<Joint2D> decodeHeatmaps(const float* heatmaps, int channels, int hei
       y = iy;
       if (subpixel) {
         if (ix > 0 && ix < width - 1) x += parabolaOffset(map[best - 1], peak, map[best + 1]);
-        if (iy > 0 && iy < height - 1) y += parabolaOffset(map[best - width], peak, map[best + width]);
+        if (iy > 0 && iy < height - 1)
+          y += parabolaOffset(map[best - width], peak, map[best + width]);
       }
     }
     joint.x = crop.center().x() + (x - 0.5 * width) * pixels_per_cell;

@@ -116,9 +116,8 @@ CameraIntrinsics parseIntrinsics(const YAML::Node& node, const Context& ctx) {
                                      "' (expected plumb_bob, rational_polynomial or none)");
   in.D = matrix(node, "distortion_coefficients", ctx);
   if (static_cast<int>(in.D.size()) != expected)
-    ctx.fail("distortion_coefficients", in.distortion_model + " needs " +
-                                            std::to_string(expected) + " coefficients, got " +
-                                            std::to_string(in.D.size()));
+    ctx.fail("distortion_coefficients", in.distortion_model + " needs " + std::to_string(expected) +
+                                            " coefficients, got " + std::to_string(in.D.size()));
   return in;
 }
 
@@ -134,8 +133,8 @@ YAML::Node loadYaml(const std::string& path, const Context& ctx) {
 
 Eigen::Isometry3d parsePose(const YAML::Node& camera, const Context& ctx) {
   const YAML::Node pose = child(camera, "", "pose", ctx);
-  const std::vector<double> t = numbers(child(pose, "pose", "translation", ctx), "pose.translation",
-                                        ctx);
+  const std::vector<double> t =
+      numbers(child(pose, "pose", "translation", ctx), "pose.translation", ctx);
   if (t.size() != 3) ctx.fail("pose.translation", "expected [x, y, z]");
   const std::vector<double> q = numbers(child(pose, "pose", "rotation", ctx), "pose.rotation", ctx);
   if (q.size() != 4) ctx.fail("pose.rotation", "expected a quaternion [qx, qy, qz, qw]");
@@ -161,8 +160,8 @@ RigCamera parseCamera(const YAML::Node& node, size_t index, const std::filesyste
   camera.name = text(child(node, "", "name", ctx), "name", ctx);
   ctx.where = "rig file '" + file + "': camera '" + camera.name + "'";
   camera.image_topic = text(child(node, "", "image_topic", ctx), "image_topic", ctx);
-  camera.camera_info_topic = text(child(node, "", "camera_info_topic", ctx), "camera_info_topic",
-                                  ctx);
+  camera.camera_info_topic =
+      text(child(node, "", "camera_info_topic", ctx), "camera_info_topic", ctx);
   camera.frame_id = text(child(node, "", "frame_id", ctx), "frame_id", ctx);
 
   const YAML::Node intrinsics = child(node, "", "intrinsics", ctx);

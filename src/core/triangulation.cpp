@@ -75,8 +75,9 @@ Eigen::Vector3d triangulateDlt(const std::vector<Eigen::Matrix<double, 3, 4>>& p
     effective += w > 0;
   }
   if (effective < 2)
-    throw std::invalid_argument("triangulateDlt: needs at least 2 views with positive weight, got " +
-                                std::to_string(effective));
+    throw std::invalid_argument(
+        "triangulateDlt: needs at least 2 views with positive weight, got " +
+        std::to_string(effective));
 
   // Rows x P[2] - P[0] and y P[2] - P[1] in pixel units, unconditioned, as pymvg's find3d.
   Eigen::MatrixX4d A(2 * n, 4);

@@ -10,11 +10,12 @@ import numpy as np
 
 DISTORTION_SIZES = {"plumb_bob": 5, "rational_polynomial": 8}
 
-# Newton's method for undistortion stops when the step is below this (normalised units, ~1e-9 px)
-# or after this many iterations. OpenCV's fixed-point undistortPoints needs 5-30 iterations for the
+# Newton's method for undistortion: a point is done once its step is below _NEWTON_STEP
+# (normalised units; the error left is then ~step^2 < 1e-14, i.e. ~1e-11 px), or after
+# _NEWTON_MAX_ITER iterations. OpenCV's fixed-point undistortPoints needs 5-30 iterations for the
 # same accuracy on wide lenses and diverges on strong rational_polynomial lenses; Newton with the
 # analytic Jacobian converges in 3-5.
-_NEWTON_TOL = 1e-12
+_NEWTON_STEP = 1e-8
 _NEWTON_MAX_ITER = 30
 
 
@@ -194,8 +195,11 @@ class CameraModel:
         Xc = self.world_to_camera(Xw)
         return self.normalized_to_pixel(Xc[:, :2] / Xc[:, 2:3], distort=False)
 
-    def undistort_normalized(self, uv):
-        """(N,2) ideal normalised coordinates of (N,2) distorted pixels (inverse lens model)."""
+    def undistort_normalized(self, uv, initial=None):
+        """(N,2) ideal normalised coordinates of (N,2) distorted pixels (inverse lens model).
+
+        ``initial``: optional (N,2) start values (e.g. interpolated from a coarser grid); the
+        result is the same, only fewer Newton iterations are needed."""
         uv = _as_points(uv, 2, "uv")
         if not np.any(self.D):
             return np.stack([(uv[:, 0] - self.K[0, 2]) / self.K[0, 0],
@@ -203,23 +207,38 @@ class CameraModel:
         # The inverse of K is exact; only the lens model needs solving.
         xd = (uv[:, 0] - self.K[0, 2]) / self.K[0, 0]
         yd = (uv[:, 1] - self.K[1, 2]) / self.K[1, 1]
-        return self._newton_undistort(xd, yd, xd.copy(), yd.copy())
+        if initial is None:
+            return self._newton_undistort(xd, yd, xd.copy(), yd.copy())
+        initial = _as_points(initial, 2, "initial")
+        if initial.shape != uv.shape:
+            raise ValueError(f"CameraModel: initial must have shape {uv.shape}, "
+                             f"got {initial.shape}")
+        return self._newton_undistort(xd, yd, initial[:, 0].copy(), initial[:, 1].copy())
 
     def _newton_undistort(self, xd, yd, x, y):
-        """Solve distort(x, y) = (xd, yd) by Newton's method from the start values x, y."""
-        active = np.arange(x.size)
+        """Solve distort(x, y) = (xd, yd) by Newton's method from the start values x, y.
+
+        Convergence is quadratic, so once a step is below _NEWTON_STEP the remaining error is
+        ~step^2 (far below 1e-12) and the point is done without another evaluation."""
+        active = None  # None = all points (saves the gathers while everything still moves)
         for _ in range(_NEWTON_MAX_ITER):
-            xa, ya = x[active], y[active]
+            xa, ya = (x, y) if active is None else (x[active], y[active])
             fx_, fy_, jxx, jxy, jyy = self._distort_xy(xa, ya, jacobian=True)
-            ex, ey = xd[active] - fx_, yd[active] - fy_
+            ex = (xd if active is None else xd[active]) - fx_
+            ey = (yd if active is None else yd[active]) - fy_
             det = jxx * jyy - jxy * jxy
-            det = np.where(np.abs(det) < 1e-12, 1e-12, det)
+            det[np.abs(det) < 1e-12] = 1e-12
             dx = (jyy * ex - jxy * ey) / det
             dy = (jxx * ey - jxy * ex) / det
-            x[active] = xa + dx
-            y[active] = ya + dy
-            keep = np.abs(dx) + np.abs(dy) > _NEWTON_TOL
-            active = active[keep]
+            if active is None:
+                x += dx
+                y += dy
+                keep = np.flatnonzero(np.abs(dx) + np.abs(dy) > _NEWTON_STEP)
+                active = keep
+            else:
+                x[active] = xa + dx
+                y[active] = ya + dy
+                active = active[np.abs(dx) + np.abs(dy) > _NEWTON_STEP]
             if active.size == 0:
                 break
         return np.stack([x, y], axis=1)
@@ -228,13 +247,13 @@ class CameraModel:
         """(N,2) undistorted pixels (same K) of (N,2) distorted pixels."""
         return self.normalized_to_pixel(self.undistort_normalized(uv), distort=False)
 
-    def pixel_to_ray(self, uv, undistort=True):
+    def pixel_to_ray(self, uv, undistort=True, initial=None):
         """(N,3) unit world-frame directions of the rays through (N,2) pixels.
 
         With ``undistort=False`` the pixels are taken as pinhole (K only), the convention of the
-        official GPE rays."""
+        official GPE rays. ``initial``: start values for undistort_normalized."""
         if undistort:
-            xy = self.undistort_normalized(uv)
+            xy = self.undistort_normalized(uv, initial)
         else:
             uv = _as_points(uv, 2, "uv")
             xy = np.stack([(uv[:, 0] - self.K[0, 2]) / self.K[0, 0],

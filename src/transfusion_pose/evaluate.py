@@ -11,7 +11,6 @@ is occluded in some view, and the 2-D JDR (official radius 0.5 x image_size/10 o
 Writes OUT/results.json, OUT/results.md and per-joint plots; prints the markdown table.
 """
 import argparse
-import glob
 import json
 import math
 import os

@@ -5,7 +5,6 @@ L = sum over views and joints of MSE(pred*w, gt*w)            (JointsMSE with ta
 where cos is the [La, Lb] cosine matrix of the two views' L2-normalised GPE outputs and S'_sym
 the symmetrised epipolar field of the two views' world-frame token rays (reference §5.3).
 """
-import torch
 import torch.nn.functional as F
 
 from transfusion_pose.epipolar_field import epipolar_field

@@ -86,7 +86,8 @@ void expectInvalid(F&& f, const std::vector<std::string>& fragments) {
 
 }  // namespace
 
-class ProjectionVsOpenCv : public ::testing::TestWithParam<std::pair<std::string, std::vector<double>>> {};
+class ProjectionVsOpenCv
+    : public ::testing::TestWithParam<std::pair<std::string, std::vector<double>>> {};
 
 TEST_P(ProjectionVsOpenCv, EqualsProjectPoints) {
   const CameraModel cam(intrinsics(GetParam().first, GetParam().second), lookingAtOrigin(), "c");
@@ -110,14 +111,12 @@ TEST_P(ProjectionVsOpenCv, DistortUndistortRoundTrip) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Models, ProjectionVsOpenCv,
-                         ::testing::Values(std::make_pair(std::string("plumb_bob"), kPlumbBob),
-                                           std::make_pair(std::string("rational_polynomial"),
-                                                          kRational),
-                                           std::make_pair(std::string("none"),
-                                                          std::vector<double>{}),
-                                           std::make_pair(std::string(""),
-                                                          std::vector<double>{})));
+INSTANTIATE_TEST_SUITE_P(
+    Models, ProjectionVsOpenCv,
+    ::testing::Values(std::make_pair(std::string("plumb_bob"), kPlumbBob),
+                      std::make_pair(std::string("rational_polynomial"), kRational),
+                      std::make_pair(std::string("none"), std::vector<double>{}),
+                      std::make_pair(std::string(""), std::vector<double>{})));
 
 TEST(CameraModel, UndistortEqualsOpenCvForMildDistortion) {
   const CameraModel cam(intrinsics("plumb_bob", kMild), lookingAtOrigin(), "c");
@@ -134,10 +133,10 @@ TEST(CameraModel, UndistortEqualsOpenCvForMildDistortion) {
   double worst_default = 0, worst_converged = 0;
   for (size_t i = 0; i < distorted.size(); ++i) {
     const Eigen::Vector2d ours = cam.undistortPixel({distorted[i].x, distorted[i].y});
-    worst_default = std::max(worst_default, std::hypot(ours.x() - cv_default[i].x,
-                                                       ours.y() - cv_default[i].y));
-    worst_converged = std::max(worst_converged, std::hypot(ours.x() - cv_converged[i].x,
-                                                           ours.y() - cv_converged[i].y));
+    worst_default =
+        std::max(worst_default, std::hypot(ours.x() - cv_default[i].x, ours.y() - cv_default[i].y));
+    worst_converged = std::max(
+        worst_converged, std::hypot(ours.x() - cv_converged[i].x, ours.y() - cv_converged[i].y));
   }
   EXPECT_LT(worst_converged, 1e-8);  // same fixed point
   EXPECT_LT(worst_default, 1e-2);    // OpenCV's default stops after 5 iterations
@@ -200,15 +199,23 @@ TEST(CameraModel, RejectsBadIntrinsics) {
   in = intrinsics("plumb_bob", kPlumbBob);
   in.height = -3;
   expectInvalid([&] { CameraModel(in, pose, "left"); }, {"left", "image size"});
-  expectInvalid([&] { CameraModel(intrinsics("plumb_bob", {0.1, 0.2, 0, 0}), pose, "left"); },
-                {"left", "D", "5"});
+  expectInvalid(
+      [&] {
+        CameraModel(intrinsics("plumb_bob", {0.1, 0.2, 0, 0}), pose, "left");
+      },
+      {"left", "D", "5"});
   expectInvalid([&] { CameraModel(intrinsics("rational_polynomial", kPlumbBob), pose, "left"); },
                 {"left", "D", "8"});
   expectInvalid([&] { CameraModel(intrinsics("none", {0.1}), pose, "left"); }, {"left", "D"});
-  expectInvalid([&] { CameraModel(intrinsics("equidistant", {0, 0, 0, 0}), pose, "left"); },
-                {"left", "distortion_model", "equidistant"});
   expectInvalid(
-      [&] { CameraModel(intrinsics("plumb_bob", {0.1, INFINITY, 0, 0, 0}), pose, "left"); },
+      [&] {
+        CameraModel(intrinsics("equidistant", {0, 0, 0, 0}), pose, "left");
+      },
+      {"left", "distortion_model", "equidistant"});
+  expectInvalid(
+      [&] {
+        CameraModel(intrinsics("plumb_bob", {0.1, INFINITY, 0, 0, 0}), pose, "left");
+      },
       {"left", "D", "finite"});
 }
 

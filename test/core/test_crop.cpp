@@ -107,7 +107,8 @@ TEST(Crop, RoundTripAndCornerConvention) {
       EXPECT_LT((crop.toCrop(crop.toImage(p)) - p).norm(), 1e-9);
     }
   // Crop (0,0) is the box's top-left corner, crop (size/2, size/2) the centre.
-  EXPECT_LT((crop.toImage({0, 0}) - Eigen::Vector2d(518.02 - 221.51, 455.64 - 221.51)).norm(), 1e-3);
+  EXPECT_LT((crop.toImage({0, 0}) - Eigen::Vector2d(518.02 - 221.51, 455.64 - 221.51)).norm(),
+            1e-3);
   EXPECT_LT((crop.toImage({128, 128}) - crop.center()).norm(), 1e-3);
   const cv::Rect2d box = crop.box();
   EXPECT_NEAR(box.x, 518.02 - 221.51, 1e-9);

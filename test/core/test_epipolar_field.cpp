@@ -50,7 +50,7 @@ TEST(EpipolarField, HandComputedValue) {
   ASSERT_EQ(f.rows(), 1);
   ASSERT_EQ(f.cols(), 3);
   EXPECT_NEAR(f(0, 0), std::pow(1 - std::sin(theta), 10.0), 1e-6);
-  EXPECT_NEAR(f(0, 1), 1.0, 1e-6);   // in the plane
+  EXPECT_NEAR(f(0, 1), 1.0, 1e-6);  // in the plane
   EXPECT_FLOAT_EQ(f(0, 2), 1e-5f);  // perpendicular: clamped
   const Eigen::MatrixXf g2 =
       epipolarField(a, Eigen::Vector3d::Zero(), b, Eigen::Vector3d::UnitX(), 2.0);

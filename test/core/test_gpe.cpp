@@ -115,8 +115,7 @@ TEST(Gpe, PairFrameIsRightHandedAndFollowsTheBaseline) {
   EXPECT_GT(z.dot(mean_axis), 0);
   EXPECT_NEAR(z.dot(x), 0.0, 1e-12);
   EXPECT_LT(z.cross(mean_axis - mean_axis.dot(x) * x).norm(), 1e-12);
-  EXPECT_LT((Eigen::Vector3d(M.row(2)).cross(Eigen::Vector3d(M.row(0))) -
-             Eigen::Vector3d(M.row(1)))
+  EXPECT_LT((Eigen::Vector3d(M.row(2)).cross(Eigen::Vector3d(M.row(0))) - Eigen::Vector3d(M.row(1)))
                 .norm(),
             1e-12);
   // Swapping the cameras flips the baseline and keeps z.

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <unistd.h>
 #include <fstream>
+#include <iostream>
 #include <opencv2/imgcodecs.hpp>
 #include <string>
 #include <vector>
@@ -53,25 +54,32 @@ class NetworkParity : public ::testing::Test {
   static void SetUpTestSuite() {
     transfusion_pose::keepLargeAllocationsResident();
     dir_ = fs::temp_directory_path() / ("tp_network_" + std::to_string(::getpid()));
-    fs::create_directories(dir_);
-    const std::string cmd = std::string("cd '") + dir_.string() + "' && PYTHONPATH='" +
-                            TRANSFUSION_POSE_SOURCE_DIR + "/src' MALLOC_MMAP_MAX_=0 "
-                            "MALLOC_TRIM_THRESHOLD_=4294967295 /usr/bin/python3 -m "
-                            "transfusion_pose.benchmark_eager --write-fixture '" + dir_.string() +
-                            "' --image-size " + std::to_string(kImageSize) + " --seed 3 > fixture.log 2>&1";
-    fixture_rc_ = std::system(cmd.c_str());
+    fixture_rc_ = 0;
+    // Both exported graphs: the oneDNN-rewritten default and the model's own forward.
+    for (const char* graph : {"fast", "reference"}) {
+      const fs::path dir = dir_ / graph;
+      fs::create_directories(dir);
+      const std::string cmd = std::string("cd '") + dir.string() + "' && PYTHONPATH='" +
+                              TRANSFUSION_POSE_SOURCE_DIR + "/src' MALLOC_MMAP_MAX_=0 "
+                              "MALLOC_TRIM_THRESHOLD_=4294967295 /usr/bin/python3 -m "
+                              "transfusion_pose.benchmark_eager --write-fixture '" + dir.string() +
+                              "' --graph " + graph + " --image-size " + std::to_string(kImageSize) +
+                              " --seed 3 > fixture.log 2>&1";
+      if (std::system(cmd.c_str()) != 0) fixture_rc_ = 1;
+    }
   }
   static void TearDownTestSuite() {
     std::error_code ec;
     fs::remove_all(dir_, ec);
   }
   void SetUp() override {
-    ASSERT_EQ(fixture_rc_, 0) << "fixture generation failed, see " << (dir_ / "fixture.log");
+    ASSERT_EQ(fixture_rc_, 0) << "fixture generation failed, see fixture.log in " << dir_;
   }
 
   // Runs the C++ network on the fixture inputs and compares with the eager heatmaps.
-  void expectParity(const Network::Options& options) {
-    Network net((dir_ / "model.pt").string(), options);
+  void expectParity(const std::string& graph, const Network::Options& options) {
+    const fs::path dir = dir_ / graph;
+    Network net((dir / "model.pt").string(), options);
     const NetworkMetadata& m = net.metadata();
     ASSERT_EQ(m.image_size, kImageSize);
     ASSERT_EQ(m.channels, 20);
@@ -85,14 +93,14 @@ class NetworkParity : public ::testing::Test {
     EXPECT_NE(m.provenance_json.find("parity fixture"), std::string::npos);
 
     std::array<cv::Mat, 2> crops, rays;
-    const std::vector<float> ray_data = readFloats(dir_ / "rays.bin");
+    const std::vector<float> ray_data = readFloats(dir / "rays.bin");
     ASSERT_EQ(ray_data.size(), 2u * 64 * 3);
     for (int v = 0; v < 2; ++v) {
-      crops[v] = cv::imread((dir_ / ("crop" + std::to_string(v) + ".png")).string(), cv::IMREAD_COLOR);
+      crops[v] = cv::imread((dir / ("crop" + std::to_string(v) + ".png")).string(), cv::IMREAD_COLOR);
       ASSERT_FALSE(crops[v].empty());
       rays[v] = cv::Mat(64, 3, CV_32FC1, const_cast<float*>(ray_data.data()) + v * 64 * 3).clone();
     }
-    const std::vector<float> eager = readFloats(dir_ / "eager_heatmaps.bin");
+    const std::vector<float> eager = readFloats(dir / "eager_heatmaps.bin");
     const size_t per_view = 20u * 16 * 16;
     ASSERT_EQ(eager.size(), 2 * per_view);
 
@@ -113,6 +121,9 @@ class NetworkParity : public ::testing::Test {
         }
       }
       EXPECT_LE(max_diff, 1e-4) << "max abs diff vs eager";
+      std::cout << "[ parity   ] graph " << graph << ", optimize_for_inference "
+                << options.optimize_for_inference << ": max abs diff " << max_diff
+                << " (heatmap |max| " << max_abs << ")\n";
       EXPECT_GT(max_abs, 0.1) << "fixture heatmaps are degenerate";
       EXPECT_GE(net.lastStageTimes().inference_ms, 0.0);
       EXPECT_GE(net.lastStageTimes().normalise_ms, 0.0);
@@ -126,24 +137,31 @@ class NetworkParity : public ::testing::Test {
 fs::path NetworkParity::dir_;
 int NetworkParity::fixture_rc_ = -1;
 
-TEST_F(NetworkParity, MatchesEagerWithOptimizeForInference) {
+TEST_F(NetworkParity, FastGraphMatchesEagerWithOptimizeForInference) {
   Network::Options options;
   options.threads = 2;
   options.warmup_runs = 2;
-  expectParity(options);
+  expectParity("fast", options);
 }
 
-TEST_F(NetworkParity, MatchesEagerWithoutOptimization) {
+TEST_F(NetworkParity, FastGraphMatchesEagerWithoutOptimization) {
   Network::Options options;
   options.optimize_for_inference = false;
   options.warmup_runs = 1;
-  expectParity(options);
+  expectParity("fast", options);
+}
+
+TEST_F(NetworkParity, ReferenceGraphMatchesEager) {
+  Network::Options options;
+  options.threads = 1;
+  options.warmup_runs = 1;
+  expectParity("reference", options);
 }
 
 TEST_F(NetworkParity, RejectsWrongInputs) {
   Network::Options options;
   options.warmup_runs = 1;
-  Network net((dir_ / "model.pt").string(), options);
+  Network net((dir_ / "fast" / "model.pt").string(), options);
   std::array<cv::Mat, 2> crops{cv::Mat(64, 64, CV_8UC3, cv::Scalar(1, 2, 3)),
                                cv::Mat(32, 64, CV_8UC3, cv::Scalar(1, 2, 3))};
   std::array<cv::Mat, 2> rays{cv::Mat(64, 3, CV_32FC1, cv::Scalar(0.577f)),

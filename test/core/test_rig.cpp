@@ -246,9 +246,9 @@ TEST(Rig, CalibrationFileErrorsNameTheFile) {
   EXPECT_NE(message.find("calibration file"), std::string::npos) << message;
   EXPECT_NE(message.find("no_distortion_model.yaml"), std::string::npos) << message;
   EXPECT_NE(message.find("'distortion_model'"), std::string::npos) << message;
-  EXPECT_NE(rigErrorOf([&] { loadCalibrationYaml(kFixtures + "calib/none.yaml"); })
-                .find("cannot open"),
-            std::string::npos);
+  EXPECT_NE(
+      rigErrorOf([&] { loadCalibrationYaml(kFixtures + "calib/none.yaml"); }).find("cannot open"),
+      std::string::npos);
 }
 
 int main(int argc, char** argv) {

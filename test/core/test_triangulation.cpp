@@ -24,10 +24,10 @@ std::vector<CameraModel> h36mCameras() {
 
 // A standing H36M-like skeleton in metres (world z up), joint order of skeleton.h.
 std::vector<Eigen::Vector3d> skeleton3d() {
-  return {{0.10, 0.20, 0.95},  {0.00, 0.20, 0.95},  {0.00, 0.22, 0.50},  {0.00, 0.25, 0.08},
-          {0.20, 0.20, 0.95},  {0.20, 0.18, 0.50},  {0.20, 0.15, 0.08},  {0.10, 0.21, 1.18},
-          {0.10, 0.22, 1.45},  {0.10, 0.12, 1.55},  {0.10, 0.20, 1.68},  {0.28, 0.22, 1.42},
-          {0.35, 0.15, 1.15},  {0.40, 0.05, 0.92},  {-0.08, 0.22, 1.42}, {-0.15, 0.28, 1.15},
+  return {{0.10, 0.20, 0.95}, {0.00, 0.20, 0.95}, {0.00, 0.22, 0.50},  {0.00, 0.25, 0.08},
+          {0.20, 0.20, 0.95}, {0.20, 0.18, 0.50}, {0.20, 0.15, 0.08},  {0.10, 0.21, 1.18},
+          {0.10, 0.22, 1.45}, {0.10, 0.12, 1.55}, {0.10, 0.20, 1.68},  {0.28, 0.22, 1.42},
+          {0.35, 0.15, 1.15}, {0.40, 0.05, 0.92}, {-0.08, 0.22, 1.42}, {-0.15, 0.28, 1.15},
           {-0.12, 0.05, 1.00}};
 }
 
@@ -79,8 +79,10 @@ TEST(Triangulation, DltEqualsOpenCvTriangulatePoints) {
   cv::Mat x1(2, static_cast<int>(X.size()), CV_64F), x2 = x1.clone();
   std::vector<std::vector<Eigen::Vector2d>> px(X.size());
   for (size_t i = 0; i < X.size(); ++i) {
-    const Eigen::Vector2d a = cams[0].projectPinhole(X[i]) + Eigen::Vector2d(noise(rng), noise(rng));
-    const Eigen::Vector2d b = cams[2].projectPinhole(X[i]) + Eigen::Vector2d(noise(rng), noise(rng));
+    const Eigen::Vector2d a =
+        cams[0].projectPinhole(X[i]) + Eigen::Vector2d(noise(rng), noise(rng));
+    const Eigen::Vector2d b =
+        cams[2].projectPinhole(X[i]) + Eigen::Vector2d(noise(rng), noise(rng));
     x1.at<double>(0, i) = a.x(), x1.at<double>(1, i) = a.y();
     x2.at<double>(0, i) = b.x(), x2.at<double>(1, i) = b.y();
     px[i] = {a, b};
@@ -104,8 +106,8 @@ TEST(Triangulation, DltEqualsOpenCvTriangulatePoints) {
 TEST(Triangulation, RecoversSkeletonThroughDistortedCameras) {
   const auto cams = h36mCameras();
   const auto X = skeleton3d();
-  for (auto rule : {TriangulationOptions::ViewRule::kOfficial,
-                    TriangulationOptions::ViewRule::kWeighted}) {
+  for (auto rule :
+       {TriangulationOptions::ViewRule::kOfficial, TriangulationOptions::ViewRule::kWeighted}) {
     TriangulationOptions options;
     options.rule = rule;
     const Skeleton3DEstimate est = triangulateSkeleton(project(cams, X), options);
@@ -278,12 +280,12 @@ TEST(Triangulation, PointBehindTheCamerasIsInvalid) {
   };
   const TriangulationOptions options;
   const Eigen::Vector3d front(0.4, 0.1, 3.0), behind(0.4, 0.1, -2.0);
-  const TriangulatedJoint seen = triangulateJoint({&a, &b}, {pixel(a, front), pixel(b, front)},
-                                                  options);
+  const TriangulatedJoint seen =
+      triangulateJoint({&a, &b}, {pixel(a, front), pixel(b, front)}, options);
   EXPECT_TRUE(seen.valid);
   EXPECT_LT((seen.position - front).norm(), 1e-9);
-  const TriangulatedJoint ghost = triangulateJoint({&a, &b}, {pixel(a, behind), pixel(b, behind)},
-                                                   options);
+  const TriangulatedJoint ghost =
+      triangulateJoint({&a, &b}, {pixel(a, behind), pixel(b, behind)}, options);
   EXPECT_LT((ghost.position - behind).norm(), 1e-9);
   EXPECT_FALSE(ghost.valid);
   EXPECT_EQ(ghost.num_views, 2);

@@ -17,7 +17,10 @@ def test_affine_matches_reference_coefficients():
     A = reference_crop().affine()
     expected = np.array([[0.5778568, 0, -171.34032], [0, 0.5778567, -135.29623]])
     assert A.shape == (2, 3)
-    np.testing.assert_allclose(A, expected, atol=1e-4)
+    # slopes and zeros to 1e-4; the translations to 5e-3 because the reference's centre and
+    # scale are quoted rounded (518.02, 2.2151), which alone moves tx = 128 - cx*a by ~3e-3
+    np.testing.assert_allclose(A[:, :2], expected[:, :2], atol=1e-4)
+    np.testing.assert_allclose(A[:, 2], expected[:, 2], atol=5e-3)
     # float32 point triples: within ~1e-4 px of the closed form, but not identical to it
     a = 256 / 443.02
     closed = np.array([[a, 0, 128 - 518.02 * a], [0, a, 128 - 455.64 * a]])

@@ -242,6 +242,23 @@ def sample_view_jitter(rng):
                       jpeg_quality=int(rng.integers(45, 96)) if rng.random() < 0.5 else 0)
 
 
+_NOISE = {}
+
+
+def sensor_noise(rng, shape):
+    """Unit Gaussian noise of ``shape``: a random window into a fixed 4M-sample buffer, which
+    costs a slice instead of drawing millions of normals per full frame."""
+    n = int(np.prod(shape))
+    if "buffer" not in _NOISE:
+        _NOISE["buffer"] = np.random.default_rng(20211021).standard_normal(1 << 22,
+                                                                           dtype=np.float32)
+    buf = _NOISE["buffer"]
+    if n > buf.size // 2:
+        return rng.standard_normal(shape, dtype=np.float32)
+    start = int(rng.integers(0, buf.size - n))
+    return buf[start:start + n].reshape(shape)
+
+
 def finish_image(colour, jitter, rng, radius=None, scale=1.0):
     """uint8 BGR image from an (H,W,3) display-space float image.
 
@@ -254,7 +271,7 @@ def finish_image(colour, jitter, rng, radius=None, scale=1.0):
     sigma = jitter.blur_sigma * scale
     if sigma > 0.3:
         img = cv2.GaussianBlur(img, (0, 0), sigma)
-    img = img + rng.standard_normal(img.shape, dtype=np.float32) * jitter.noise_sigma
+    img = img + sensor_noise(rng, img.shape) * jitter.noise_sigma
     out = np.clip(img * 255 + 0.5, 0, 255).astype(np.uint8)
     if jitter.jpeg_quality:
         ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, jitter.jpeg_quality])

@@ -27,7 +27,7 @@ REFERENCE_LENGTHS = {
 }
 # reference radii (metres)
 REFERENCE_RADII = {
-    "thigh_top": 0.085, "thigh_bottom": 0.055, "shin_top": 0.052, "shin_bottom": 0.038,
+    "thigh_top": 0.075, "thigh_bottom": 0.055, "shin_top": 0.052, "shin_bottom": 0.038,
     "upper_arm_top": 0.05, "upper_arm_bottom": 0.039, "forearm_top": 0.037,
     "forearm_bottom": 0.027, "neck": 0.052, "shoulder": 0.055,
     "chest": (0.16, 0.11), "abdomen": (0.145, 0.105), "pelvis": (0.17, 0.115, 0.12),
@@ -180,8 +180,8 @@ def pose_body(shape, pose):
     parts = []
     parts.append(Part("pelvis", Ellipsoid(pelvis @ [0, -0.01, -0.01], pelvis, Rd["pelvis"]),
                       "bottom"))
-    parts.append(Part("abdomen", Ellipsoid(lower @ [0, -0.005, 0.62 * L["spine"]], lower,
-                                           (*Rd["abdomen"], 0.62 * L["spine"])), "top"))
+    parts.append(Part("abdomen", Ellipsoid(lower @ [0, -0.005, 0.6 * L["spine"]], lower,
+                                           (*Rd["abdomen"], 0.75 * L["spine"])), "top"))
     parts.append(Part("chest", Ellipsoid(J["belly"] + upper @ [0, -0.005, 0.5 * L["chest"]],
                                          upper, (*Rd["chest"], 0.6 * L["chest"])), "top"))
     parts.append(_cone("shoulders", J["rsho"], J["lsho"], Rd["shoulder"], Rd["shoulder"], "top",

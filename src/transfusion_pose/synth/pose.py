@@ -29,7 +29,7 @@ ANGLE_LIMITS = {
 for _s in SIDES:
     ANGLE_LIMITS.update({
         f"{_s}_sh_flex": (-0.9, 3.0, 0.05),
-        f"{_s}_sh_abd": (-0.3, 2.8, 0.15),
+        f"{_s}_sh_abd": (-0.3, 2.8, 0.2),
         f"{_s}_sh_rot": (-1.2, 1.2, 0.0),
         f"{_s}_elbow": (0.0, 2.5, 0.25),
         f"{_s}_wrist": (-0.9, 0.9, 0.0),
@@ -128,9 +128,10 @@ class Motion:
         self.amp = rng.uniform(0.7, 1.2)
         self.phase0 = rng.uniform(0, 2 * np.pi)
         self.heading0 = rng.uniform(-np.pi, np.pi)
-        self.path_radius = min(area_radius, rng.uniform(0.6, 1.5)) if kind == "walk" else 0.0
+        self.path_radius = min(area_radius, rng.uniform(0.8, 2.0)) if kind == "walk" else 0.0
         self.direction = rng.choice([-1.0, 1.0])
-        self.speed = rng.uniform(0.8, 1.4)  # m/s when walking
+        # m/s when walking; slower on tight circles (at most ~1.2 rad/s of turning)
+        self.speed = min(rng.uniform(0.8, 1.4), 1.2 * max(self.path_radius, 0.3))
         # reach targets: (flexion, abduction) of each arm per key frame
         self.keys = rng.uniform([-0.2, 0.0], [2.6, 1.8], size=(6, 2, 2))
         # slow wobble: a few low-frequency sinusoids per angle

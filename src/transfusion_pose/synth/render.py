@@ -106,7 +106,8 @@ def ray_grid(camera, grid, tile=None):
     dirs = np.empty(pixels.shape[:2] + (3,))
     dirs[:] = camera.R[2]  # invalid pixels look down the optical axis; they are never shaded
     if valid.any():
-        dirs[valid] = camera.pixel_to_ray(pixels[valid])
+        guess = to_tiles(np.pad(_undistort_guess(camera, grid), pad + ((0, 0),), mode="edge"))
+        dirs[valid] = camera.pixel_to_ray(pixels[valid], initial=guess[valid])
     live = valid.any(axis=1)
     summed = np.where(valid[..., None], dirs, 0.0).sum(axis=1)
     norm = np.linalg.norm(summed, axis=1, keepdims=True)
@@ -115,6 +116,37 @@ def ray_grid(camera, grid, tile=None):
     half = np.arccos(np.clip(cos_min, -1, 1)) + 1e-6
     return RayGrid(camera, camera.C.copy(), dirs, valid, pixels, (H, W), tile, (ty, tx), axis,
                    half, live)
+
+
+GUESS_STEP = 8  # grid pixels between exactly undistorted points of the start-value lattice
+
+
+def _undistort_guess(camera, grid):
+    """(H, W, 2) start values for undistorting ``grid``: the exact solution on every
+    GUESS_STEP-th grid row and column, bilinearly interpolated in grid-index space. Newton's
+    method then needs 1-2 iterations instead of 4-6 (the result is exact either way)."""
+    H, W = grid.shape[:2]
+    xd = (grid[..., 0] - camera.K[0, 2]) / camera.K[0, 0]
+    yd = (grid[..., 1] - camera.K[1, 2]) / camera.K[1, 1]
+    plain = np.stack([xd, yd], axis=-1)
+    if H < 2 * GUESS_STEP or W < 2 * GUESS_STEP or not np.any(camera.D):
+        return plain
+    rows = np.unique(np.r_[np.arange(0, H, GUESS_STEP), H - 1])
+    cols = np.unique(np.r_[np.arange(0, W, GUESS_STEP), W - 1])
+    sub = grid[np.ix_(rows, cols)].reshape(-1, 2)
+    coarse = camera.undistort_normalized(sub).reshape(rows.size, cols.size, 2)
+    # points far outside the lens' valid range may not converge: fall back to the plain guess
+    bad = ~np.all(np.isfinite(coarse) & (np.abs(coarse) < 10), axis=-1)
+    coarse[bad] = plain[np.ix_(rows, cols)][bad]
+    ri = np.interp(np.arange(H), rows, np.arange(rows.size))
+    ci = np.interp(np.arange(W), cols, np.arange(cols.size))
+    r0 = np.minimum(ri.astype(int), rows.size - 2)
+    c0 = np.minimum(ci.astype(int), cols.size - 2)
+    fr = (ri - r0)[:, None, None]
+    fc = (ci - c0)[None, :, None]
+    top = coarse[r0][:, c0] * (1 - fc) + coarse[r0][:, c0 + 1] * fc
+    bottom = coarse[r0 + 1][:, c0] * (1 - fc) + coarse[r0 + 1][:, c0 + 1] * fc
+    return top * (1 - fr) + bottom * fr
 
 
 @dataclass
@@ -175,8 +207,8 @@ def _hit_points(rg, layers, idx):
     return rg.origin + layers.depth.reshape(-1)[idx, None] * d
 
 
-def render_static(scene, rg):
-    """Layers of the room and scene objects (no person) for the rays ``rg``."""
+def _static_geometry(scene, rg):
+    """Layers (depth and label only) of the room and scene objects."""
     T, P = rg.valid.shape
     t, surface = scene.room.intersect(rg.origin, rg.dirs.reshape(-1, 3))
     depth = t.reshape(T, P)
@@ -187,10 +219,16 @@ def render_static(scene, rg):
     layers = Layers(depth, label, np.zeros((T, P, 3), np.float32), far)
     for k, obj in enumerate(scene.objects):
         cast(obj.solid, rg, layers, LABEL_OBJECT + k)
+    layers.far = np.where(rg.valid, layers.depth, -np.inf).max(axis=1)
+    return layers
+
+
+def _shade_static(scene, rg, layers, index):
+    """Shade the room/object pixels ``index`` (flat) of ``layers`` in place."""
     flat = layers.label.reshape(-1)
     colour = layers.colour.reshape(-1, 3)
     light = scene.light
-    for value, idx in _groups(flat, np.flatnonzero(flat != LABEL_OUTSIDE)).items():
+    for value, idx in _groups(flat, index).items():
         pts = _hit_points(rg, layers, idx)
         if value < LABEL_OBJECT:
             surf = value - LABEL_ROOM
@@ -201,7 +239,27 @@ def render_static(scene, rg):
             alb = obj.material.sample(obj.solid.surface_uv(pts))
             n = obj.solid.normal(pts)
         colour[idx] = alb * (light.shade(n)[:, None] * light.tint)
-    layers.far = np.where(rg.valid, layers.depth, -np.inf).max(axis=1)
+
+
+def _shade_body(scene, rg, layers, body, look, index):
+    flat = layers.label.reshape(-1)
+    colour = layers.colour.reshape(-1, 3)
+    light = scene.light
+    for value, idx in _groups(flat, index).items():
+        part = body.parts[value - LABEL_BODY]
+        pts = _hit_points(rg, layers, idx)
+        if part.region == "head":
+            alb = head_colour(look, part.solid.local(pts))
+        else:
+            alb = look.materials[part.region].sample(part.solid.surface_uv(pts))
+        colour[idx] = alb * (light.shade(part.solid.normal(pts))[:, None] * light.tint)
+
+
+def render_static(scene, rg):
+    """Shaded Layers of the room and scene objects (no person), to reuse across frames."""
+    layers = _static_geometry(scene, rg)
+    flat = layers.label.reshape(-1)
+    _shade_static(scene, rg, layers, np.flatnonzero(flat != LABEL_OUTSIDE))
     return layers
 
 
@@ -277,26 +335,26 @@ def _floor_shadow(scene, rg, layers, body):
 
 
 def render_layers(scene, rg, body=None, look=None, static=None):
-    """Layers with the person (PosedBody ``body`` dressed as BodyAppearance ``look``)."""
-    layers = (static if static is not None else render_static(scene, rg)).copy()
-    if body is None:
-        return layers
-    if look is None:
+    """Layers with the person (PosedBody ``body`` dressed as BodyAppearance ``look``).
+
+    static: render_static Layers of the same rays to start from (cached); without it only the
+    pixels that stay visible are shaded."""
+    if body is not None and look is None:
         raise ValueError("render_layers: a body needs its appearance (look)")
-    for i, part in enumerate(body.parts):
-        cast(part.solid, rg, layers, LABEL_BODY + i)
-    _floor_shadow(scene, rg, layers, body)
+    if static is not None:
+        layers = static.copy()
+    else:
+        layers = _static_geometry(scene, rg)
+    if body is not None:
+        for i, part in enumerate(body.parts):
+            cast(part.solid, rg, layers, LABEL_BODY + i)
     flat = layers.label.reshape(-1)
-    colour = layers.colour.reshape(-1, 3)
-    light = scene.light
-    for value, idx in _groups(flat, np.flatnonzero(flat >= LABEL_BODY)).items():
-        part = body.parts[value - LABEL_BODY]
-        pts = _hit_points(rg, layers, idx)
-        if part.region == "head":
-            alb = head_colour(look, part.solid.local(pts))
-        else:
-            alb = look.materials[part.region].sample(part.solid.surface_uv(pts))
-        colour[idx] = alb * (light.shade(part.solid.normal(pts))[:, None] * light.tint)
+    if static is None:
+        _shade_static(scene, rg, layers,
+                      np.flatnonzero((flat != LABEL_OUTSIDE) & (flat < LABEL_BODY)))
+    if body is not None:
+        _floor_shadow(scene, rg, layers, body)
+        _shade_body(scene, rg, layers, body, look, np.flatnonzero(flat >= LABEL_BODY))
     return layers
 
 

@@ -1,0 +1,157 @@
+#!/usr/bin/python3
+"""Shared part of the rostest nodes: waits until the transfusion_pose graph is up, then records
+what it publishes while the bag plays (camera_info receipts as the input stamps, Keypoints2D,
+Skeleton3D, markers, diagnostics, ground truth) with wall-clock receipt times."""
+import threading
+import time
+
+import rospy
+import tf2_ros
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import CameraInfo
+from visualization_msgs.msg import Marker, MarkerArray
+
+from transfusion_pose.msg import Keypoints2D, Skeleton3D
+
+SKELETON_TOPIC = "/triangulation/skeleton"
+MARKERS_TOPIC = "/triangulation/markers"
+GT_TOPIC = "/ground_truth/skeleton"
+
+
+def load_rig_cameras(path):
+    """-> list of camera dicts (name, image_topic, camera_info_topic, frame_id) of a rig file."""
+    with open(path) as f:
+        rig = yaml.safe_load(f)
+    return rig.get("world_frame", "world"), rig["cameras"]
+
+
+class GraphRecorder:
+    def __init__(self, rig_path):
+        self.world_frame, self.cameras = load_rig_cameras(rig_path)
+        self.lock = threading.Lock()
+        self.inputs = {c["name"]: {} for c in self.cameras}      # camera -> {stamp: wall}
+        self.keypoints = {c["name"]: [] for c in self.cameras}   # camera -> [(wall, msg)]
+        self.skeletons = []                                      # [(wall, msg)]
+        self.markers = []                                        # [(wall, msg)]
+        self.ground_truth = {}                                   # stamp -> msg
+        self.diagnostics = {}                                    # status name -> {key: value}
+        self.last_input_wall = None
+        self.tf_buffer = tf2_ros.Buffer(cache_time=rospy.Duration(120))
+        self.tf_listener = tf2_ros.TransformListener(self.tf_buffer)
+        self._subs = []
+
+    def wait_for_graph(self, timeout=90.0):
+        """Blocks until the nodelets advertise their outputs (the model is loaded), then subscribes
+        to the inputs, so that the bag (played with wait-for-subscribers) starts after that."""
+        wanted = {SKELETON_TOPIC} | {f"/{c['name']}/keypoints" for c in self.cameras}
+        deadline = time.time() + timeout
+        while time.time() < deadline and not rospy.is_shutdown():
+            published = {name for name, _ in rospy.get_published_topics()}
+            if wanted <= published:
+                break
+            time.sleep(0.2)
+        else:
+            raise AssertionError(f"graph not up after {timeout} s: missing "
+                                 f"{sorted(wanted - published)}")
+        self._subs.append(rospy.Subscriber(SKELETON_TOPIC, Skeleton3D, self._on_skeleton,
+                                           queue_size=100))
+        self._subs.append(rospy.Subscriber(MARKERS_TOPIC, MarkerArray, self._on_markers,
+                                           queue_size=100))
+        self._subs.append(rospy.Subscriber("/diagnostics", DiagnosticArray, self._on_diagnostics,
+                                           queue_size=100))
+        for c in self.cameras:
+            name = c["name"]
+            self._subs.append(rospy.Subscriber(
+                f"/{name}/keypoints", Keypoints2D,
+                lambda m, n=name: self._append(self.keypoints[n], m), queue_size=100))
+            self._subs.append(rospy.Subscriber(
+                c["camera_info_topic"], CameraInfo,
+                lambda m, n=name: self._on_input(n, m), queue_size=100))
+        self._subs.append(rospy.Subscriber(GT_TOPIC, Skeleton3D, self._on_gt, queue_size=100))
+
+    def _append(self, target, msg):
+        with self.lock:
+            target.append((time.time(), msg))
+
+    def _on_input(self, name, msg):
+        now = time.time()
+        with self.lock:
+            self.inputs[name].setdefault(msg.header.stamp.to_nsec(), now)
+            self.last_input_wall = now
+
+    def _on_skeleton(self, msg):
+        self._append(self.skeletons, msg)
+
+    def _on_markers(self, msg):
+        self._append(self.markers, msg)
+
+    def _on_gt(self, msg):
+        with self.lock:
+            self.ground_truth[msg.header.stamp.to_nsec()] = msg
+
+    def _on_diagnostics(self, msg):
+        with self.lock:
+            for status in msg.status:
+                values = {kv.key: kv.value for kv in status.values}
+                values["_level"] = status.level
+                values["_message"] = status.message
+                self.diagnostics[status.name] = values
+
+    def wait_for_end_of_bag(self, first_timeout=60.0, quiet=2.0, settle=2.5, limit=120.0):
+        """Waits for the first input, then until no input arrived for `quiet` s, then `settle` s
+        more so that the last sets get processed and the diagnostics refresh."""
+        start = time.time()
+        while self.last_input_wall is None:
+            if time.time() - start > first_timeout or rospy.is_shutdown():
+                raise AssertionError(f"no input on the camera_info topics after {first_timeout} s")
+            time.sleep(0.1)
+        while time.time() - self.last_input_wall < quiet and time.time() - start < limit:
+            time.sleep(0.1)
+        time.sleep(settle)
+
+    def input_stamps(self):
+        with self.lock:
+            return {n: dict(v) for n, v in self.inputs.items()}
+
+    def all_input_stamps(self):
+        stamps = set()
+        for per_camera in self.input_stamps().values():
+            stamps |= set(per_camera)
+        return stamps
+
+    def first_receipt(self, stamp_ns):
+        """Wall time the first camera_info of an instant arrived (the input time of that set)."""
+        times = [v[stamp_ns] for v in self.input_stamps().values() if stamp_ns in v]
+        return min(times) if times else None
+
+    def skeleton_latencies(self):
+        """[(stamp_ns, wall latency s)]: skeleton receipt minus first input receipt."""
+        out = []
+        with self.lock:
+            skeletons = list(self.skeletons)
+        for wall, msg in skeletons:
+            first = self.first_receipt(msg.header.stamp.to_nsec())
+            if first is not None:
+                out.append((msg.header.stamp.to_nsec(), wall - first))
+        return out
+
+    def pair_diagnostics(self):
+        with self.lock:
+            return {k: v for k, v in self.diagnostics.items() if ": pair " in k}
+
+    def triangulation_diagnostics(self):
+        with self.lock:
+            for k, v in self.diagnostics.items():
+                if k.endswith(": triangulation"):
+                    return v
+        return {}
+
+
+def has_root(msg):
+    n = list(msg.num_views)
+    return len(n) == 17 and (n[0] > 0 or (n[1] > 0 and n[4] > 0))
+
+
+def is_delete_all(marker):
+    return marker.action == Marker.DELETEALL
