@@ -239,6 +239,11 @@ class PairStream(torch.utils.data.IterableDataset):
             # Ctrl-C reaches the whole process group: only the main process checkpoints and stops.
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             torch.set_num_threads(1)
+            try:  # the renderer's many tiny BLAS calls crawl with a threaded OpenBLAS when loaded
+                from transfusion_pose.synth.runtime import limit_blas_threads
+                limit_blas_threads(1)
+            except ImportError:
+                pass
         cv2.setNumThreads(1)
         sampler = make_sampler(a.seed, a.image_size, scale_jitter=a.scale_jitter,
                                shift_jitter=a.shift_jitter)

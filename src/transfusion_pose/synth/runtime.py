@@ -8,8 +8,7 @@ the process that imports the package. Setting OMP_NUM_THREADS=1 / OPENBLAS_NUM_T
 numpy is imported has the same effect.
 """
 import ctypes
-
-import numpy as np  # noqa: F401  (the BLAS library must be loaded before we look for it)
+import importlib
 
 
 def _loaded_libraries():
@@ -26,6 +25,7 @@ def limit_blas_threads(n=1):
     libraries were changed (0 where none is found, e.g. not Linux)."""
     if n < 1:
         raise ValueError(f"limit_blas_threads: n must be >= 1, got {n}")
+    importlib.import_module("numpy")  # its BLAS must be loaded before we look for it
     changed = 0
     for path in _loaded_libraries():
         try:

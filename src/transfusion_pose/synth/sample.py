@@ -187,6 +187,11 @@ class PairSampler:
             raise TypeError("PairSampler: infinite (pass length=...)")
         return self.length
 
+    def __getitem__(self, index):
+        if self.length is not None and not 0 <= index < self.length:
+            raise IndexError(f"PairSampler: index {index} out of range (length {self.length})")
+        return self.sample(index)
+
     def __iter__(self):
         i = 0
         while self.length is None or i < self.length:

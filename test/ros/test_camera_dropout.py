@@ -1,0 +1,75 @@
+#!/usr/bin/python3
+"""rostest: cam2's topics stop for frames 10..19 of dropout.bag. Skeletons keep coming from the
+other pair during the gap without stalling, and cam2's keypoints and skeletons at its stamps come
+back after it."""
+import os
+import sys
+import unittest
+
+import rospy
+import rostest
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from graph_recorder import GraphRecorder  # noqa: E402
+
+START_NS = 1000 * 10**9
+RATE = 5.0
+DROP = ("cam2", 10, 19)
+
+
+def frame_of(stamp_ns):
+    return int(round((stamp_ns - START_NS) * RATE / 1e9))
+
+
+class CameraDropout(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.rec = GraphRecorder(rospy.get_param("~rig"))
+        cls.rec.wait_for_graph()
+        cls.rec.wait_for_end_of_bag()
+        cls.camera, cls.first, cls.last = DROP
+
+    def frames(self, msgs):
+        return sorted(frame_of(m.header.stamp.to_nsec()) for _, m in msgs)
+
+    def test_dropped_camera_is_absent_then_back(self):
+        inputs = sorted(frame_of(s) for s in self.rec.input_stamps()[self.camera])
+        self.assertFalse([f for f in inputs if self.first <= f <= self.last], "bag drops nothing")
+        kp = self.frames(self.rec.keypoints[self.camera])
+        self.assertFalse([f for f in kp if self.first <= f <= self.last])
+        self.assertTrue([f for f in kp if f < self.first], f"no {self.camera} keypoints before")
+        self.assertTrue([f for f in kp if f > self.last], f"no {self.camera} keypoints after")
+
+    def test_skeletons_continue_during_the_gap(self):
+        frames = self.frames(self.rec.skeletons)
+        during = [f for f in frames if self.first <= f <= self.last]
+        self.assertGreaterEqual(len(during), 3, f"skeleton frames {frames}")
+        # the other pair's cameras carried them
+        for name in ("cam1", "cam3"):
+            kp = self.frames(self.rec.keypoints[name])
+            self.assertTrue(set(during) <= set(kp), f"{name}: {kp}")
+
+    def test_skeletons_at_the_returned_camera_stamps(self):
+        skeletons = set(self.frames(self.rec.skeletons))
+        back = [f for f in self.frames(self.rec.keypoints[self.camera]) if f > self.last]
+        self.assertTrue(set(back) & skeletons, f"no skeleton at {self.camera}'s frames {back}")
+
+    def test_gap_does_not_stall_the_output(self):
+        latencies = {frame_of(s): lat for s, lat in self.rec.skeleton_latencies()}
+        during = [lat for f, lat in latencies.items() if self.first <= f <= self.last]
+        self.assertTrue(during)
+        # at most camera_timeout (1 s) of waiting for the silent camera, never per frame
+        self.assertLess(max(during), 2.5, f"{during}")
+        late = [lat for f, lat in latencies.items() if self.first + 7 <= f <= self.last]
+        self.assertTrue(late)
+        self.assertLess(max(late), 1.0, f"{late}")
+        tri = self.rec.triangulation_diagnostics()
+        self.assertGreater(int(tri.get("skeletons published (partial)", 0)), 0, f"{tri}")
+        self.assertGreater(int(tri.get("skeletons published (all views)", 0)), 0, f"{tri}")
+        rospy.loginfo("dropout: latencies during the gap %s; triangulation %s",
+                      [round(x, 3) for x in during], tri)
+
+
+if __name__ == "__main__":
+    rospy.init_node("test_camera_dropout")
+    rostest.rosrun("transfusion_pose", "camera_dropout", CameraDropout)

@@ -1,0 +1,49 @@
+#!/usr/bin/python3
+"""rostest: fast.bag at 30 Hz, faster than the network runs. The pair nodelet drops stale sets
+(counted in its diagnostics) instead of queueing them, so the latency stays bounded."""
+import os
+import sys
+import unittest
+
+import rospy
+import rostest
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from graph_recorder import GraphRecorder  # noqa: E402
+
+
+class Overload(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.rec = GraphRecorder(rospy.get_param("~rig"))
+        cls.rec.wait_for_graph()
+        cls.rec.wait_for_end_of_bag()
+
+    def test_drops_are_counted(self):
+        pairs = self.rec.pair_diagnostics()
+        self.assertEqual(len(pairs), 2, f"{list(pairs)}")
+        dropped = sum(int(p["dropped"]) for p in pairs.values())
+        self.assertGreater(dropped, 0, f"{pairs}")
+        for name, p in pairs.items():
+            synced, processed = int(p["synchronised"]), int(p["processed"])
+            self.assertGreater(processed, 0, name)
+            # latest-only: every synchronised set was either processed or dropped
+            self.assertLessEqual(synced - processed - int(p["dropped"]) - int(p["failed"]), 1, name)
+        rospy.loginfo("overload: %s", {k: {x: p[x] for x in ("synchronised", "processed",
+                                                             "dropped", "inference ms (mean)")}
+                                       for k, p in pairs.items()})
+
+    def test_latency_stays_bounded(self):
+        latencies = [lat for _, lat in self.rec.skeleton_latencies()]
+        self.assertGreaterEqual(len(latencies), 5)
+        self.assertLess(max(latencies), 2.0, f"{latencies}")
+        tail = latencies[len(latencies) // 2:]
+        self.assertLess(sum(tail) / len(tail), 1.0, f"{tail}")
+        rospy.loginfo("overload: %d skeletons of %d instants, latency mean %.3f max %.3f s",
+                      len(latencies), len(self.rec.all_input_stamps()),
+                      sum(latencies) / len(latencies), max(latencies))
+
+
+if __name__ == "__main__":
+    rospy.init_node("test_overload")
+    rostest.rosrun("transfusion_pose", "overload", Overload)
