@@ -1,11 +1,14 @@
 """Evaluate exported models through the C++ offline_pipeline on held-out benchmark sets.
 
-Benchmarks (generated once by the synth dataset writer, then reused):
-  synth_unseen  random 4-camera rigs with occluders, seeds from BENCHMARK_SEED_BASE (disjoint from
-                training and validation), i.e. rigs the models never saw
-  h36m_s9       the Human3.6M S9 rig (config/rigs/h36m_s9.yaml) with synthetic bodies
-For each (model, benchmark) the real inference path runs (`offline_pipeline --crop gt` by
-default) and its pose file is scored here against gt.json: MPJPE in mm in the world frame without
+Benchmarks (generated once by scripts/make_dataset.py, then reused), each made of --parts
+dataset folders (one world = rig, room, occluders, person per folder) of --frames random poses:
+  synth_unseen  random 4-camera rigs with 1-4 occluders, seeds from BENCHMARK_SEED_BASE (disjoint
+                from training and validation), i.e. rigs the models never saw
+  synth_seen    4-camera rigs of training samples (train seed 0), with new rooms/people/poses:
+                the reference for how much accuracy unseen rigs cost
+  h36m_s9       the Human3.6M S9 rig (config/rigs/h36m_s9.yaml) with synthetic bodies, occluders
+For each (model, part) the real inference path runs (`offline_pipeline --crop gt` by default)
+and the pooled pose files are scored here against gt.json: MPJPE in mm in the world frame without
 alignment (per frame mean over joints, then over frames), per joint, on frames where some joint
 is occluded in some view, and the 2-D JDR (official radius 0.5 x image_size/10 original px).
 Writes OUT/results.json, OUT/results.md and per-joint plots; prints the markdown table.
@@ -32,10 +35,12 @@ BENCHMARK_NETWORK_CANDIDATES = tuple(p.replace("offline_pipeline", "benchmark_ne
                                      for p in PIPELINE_CANDIDATES)
 # Seeds of benchmark rigs/bodies: disjoint from training (< 1e6) and validation (1e6).
 BENCHMARK_SEED_BASE = 2_000_000
+TRAINING_RIG = "training"
 BENCHMARKS = {
     "synth_unseen": dict(seed=BENCHMARK_SEED_BASE, rig=None, cameras=4),
-    "h36m_s9": dict(seed=BENCHMARK_SEED_BASE + 1, rig=os.path.join(REPO, "config", "rigs", "h36m_s9.yaml"),
-                    cameras=4),
+    "synth_seen": dict(seed=BENCHMARK_SEED_BASE + 2000, rig=TRAINING_RIG, cameras=4),
+    "h36m_s9": dict(seed=BENCHMARK_SEED_BASE + 1000,
+                    rig=os.path.join(REPO, "config", "rigs", "h36m_s9.yaml"), cameras=4),
 }
 
 
@@ -156,25 +161,55 @@ def find_binary(explicit, candidates, name):
                      f"cmake -S {REPO} -B /work/build_train && make -C /work/build_train {name}")
 
 
-def ensure_benchmark(name, root, frames, regenerate=False):
-    """Generate benchmark `name` under root/name with the synth dataset writer (or reuse it)."""
+def ensure_benchmark(name, root, parts, frames, regenerate=False):
+    """Generate (or reuse) benchmark `name`: folders root/name/part<k>, k < parts, each a dataset
+    of `frames` frames with seed spec.seed + k. Returns the list of folders."""
     spec = BENCHMARKS[name]
-    out = os.path.join(root, name)
-    if not regenerate and all(os.path.isfile(os.path.join(out, f)) for f in ("rig.yaml", "gt.json")):
-        with open(os.path.join(out, "gt.json")) as f:
-            if len(json.load(f)["frames"]) >= frames:
-                return out
-    if os.path.isdir(out):
-        shutil.rmtree(out)
-    cmd = [sys.executable, os.path.join(REPO, "scripts", "make_dataset.py"), "--out", out,
-           "--frames", str(frames), "--seed", str(spec["seed"]), "--occluders"]
-    if spec["rig"]:
-        cmd += ["--rig", spec["rig"]]
-    else:
-        cmd += ["--cameras", str(spec["cameras"])]
-    print("+ " + " ".join(cmd), flush=True)
-    subprocess.run(cmd, check=True)
-    return out
+    dirs = []
+    for k in range(parts):
+        out = os.path.join(root, name, f"part{k}")
+        dirs.append(out)
+        gt = os.path.join(out, "gt.json")
+        if not regenerate and os.path.isfile(os.path.join(out, "rig.yaml")) and os.path.isfile(gt):
+            with open(gt) as f:
+                if len(json.load(f)["frames"]) == frames:
+                    continue
+        if os.path.isdir(out):
+            shutil.rmtree(out)
+        cmd = [sys.executable, os.path.join(REPO, "scripts", "make_dataset.py"), "--out", out,
+               "--frames", str(frames), "--seed", str(spec["seed"] + k), "--occluders"]
+        rig = spec["rig"]
+        if rig == TRAINING_RIG:
+            rig = training_rig_file(k, spec["cameras"], os.path.join(root, name, f"rig_part{k}.yaml"))
+        cmd += ["--rig", rig] if rig else ["--random-rig", str(spec["cameras"])]
+        print("+ " + " ".join(cmd), flush=True)
+        subprocess.run(cmd, check=True)
+    return dirs
+
+
+def training_rig_file(k, cameras, path, train_seed=0):
+    """Write the rig of the k-th training sample (PairSampler seed train_seed) that has `cameras`
+    cameras to `path`: PairSampler.sample(i) draws its rig first from default_rng([seed, i])."""
+    from transfusion_pose.rig import save_rig
+    from transfusion_pose.synth.rig_sampler import sample_rig
+    found = -1
+    for i in range(100000):
+        rig = sample_rig(np.random.default_rng([train_seed, i]), None)
+        if len(rig.cameras) == cameras:
+            found += 1
+            if found == k:
+                save_rig(rig, path)
+                return path
+    raise ValueError(f"cameras: no training rig with {cameras} cameras found")
+
+
+def pooled(files, prefixes):
+    """Concatenate pose files (dicts), prefixing frame ids so parts never collide."""
+    frames = []
+    for data, prefix in zip(files, prefixes):
+        for f in data["frames"]:
+            frames.append(dict(f, id=f"{prefix}/{f['id']}"))
+    return {"joint_names": list(JOINTS), "frames": frames}
 
 
 def run_pipeline(binary, bench_dir, model, out_json, crop="gt", threads=2, timeout=None):
@@ -260,7 +295,8 @@ def build_parser():
     p.add_argument("--benchmarks", nargs="+", choices=sorted(BENCHMARKS), default=sorted(BENCHMARKS))
     p.add_argument("--bench-dir", default=os.path.join(REPO, "runs", "benchmarks"),
                    help="where benchmark sets are generated / reused")
-    p.add_argument("--frames", type=int, default=100, help="frames per benchmark set")
+    p.add_argument("--parts", type=int, default=4, help="dataset folders (worlds) per benchmark")
+    p.add_argument("--frames", type=int, default=25, help="frames per folder")
     p.add_argument("--regenerate", action="store_true", help="rebuild the benchmark sets")
     p.add_argument("--crop", choices=("gt", "feedback", "full"), default="gt")
     p.add_argument("--pipeline", default=os.environ.get("TRANSFUSION_OFFLINE_PIPELINE"),
@@ -284,31 +320,36 @@ def main(argv=None):
     os.makedirs(args.out, exist_ok=True)
     pipeline = find_binary(args.pipeline, PIPELINE_CANDIDATES, "offline_pipeline")
     from tqdm import tqdm
-    results, runs = {}, {}
-    benches = {b: ensure_benchmark(b, args.bench_dir, args.frames, args.regenerate)
+    results = {}
+    benches = {b: ensure_benchmark(b, args.bench_dir, args.parts, args.frames, args.regenerate)
                for b in args.benchmarks}
     jobs = [(b, l, m) for b in args.benchmarks for l, m in zip(labels, args.models)]
     for bench, label, model in tqdm(jobs, desc="evaluate"):
         size, meta = model_image_size(model)
-        out_json = os.path.join(args.out, f"{bench}__{label}.json")
-        summary, wall = run_pipeline(pipeline, benches[bench], model, out_json, args.crop,
-                                     args.threads)
-        metrics = evaluate_poses(load_pose_file(out_json),
-                                 load_pose_file(os.path.join(benches[bench], "gt.json")),
-                                 jdr_threshold(size))
-        metrics.update({"model": os.path.abspath(model), "pipeline_summary": summary,
+        preds, gts, summaries, wall = [], [], [], 0.0
+        for k, part in enumerate(benches[bench]):
+            out_json = os.path.join(args.out, f"{bench}__{label}__part{k}.json")
+            summary, seconds = run_pipeline(pipeline, part, model, out_json, args.crop, args.threads)
+            summaries.append(summary)
+            wall += seconds
+            preds.append(load_pose_file(out_json))
+            gts.append(load_pose_file(os.path.join(part, "gt.json")))
+        names = [f"part{k}" for k in range(len(preds))]
+        metrics = evaluate_poses(pooled(preds, names), pooled(gts, names), jdr_threshold(size))
+        metrics.update({"model": os.path.abspath(model), "pipeline_summaries": summaries,
                         "pipeline_wall_s": round(wall, 2), "crop": args.crop,
-                        "gpe_frame": meta.get("gpe_frame"), "fusion": meta.get("fusion")})
+                        "gpe_frame": meta.get("gpe_frame"), "fusion": meta.get("fusion"),
+                        "provenance": meta.get("provenance")})
         results.setdefault(bench, {})[label] = metrics
-        runs[(bench, label)] = out_json
     speed = {}
     if args.speed:
         binary = find_binary(args.benchmark_network, BENCHMARK_NETWORK_CANDIDATES, "benchmark_network")
         for label, model in zip(labels, args.models):
             speed[label] = benchmark_speed(binary, model, args.threads)
     table = markdown_table(results)
-    report = {"results": results, "speed": speed, "crop": args.crop, "frames": args.frames,
-              "benchmarks": {b: os.path.abspath(d) for b, d in benches.items()},
+    report = {"results": results, "speed": speed, "crop": args.crop, "parts": args.parts,
+              "frames_per_part": args.frames,
+              "benchmarks": {b: [os.path.abspath(d) for d in dirs] for b, dirs in benches.items()},
               "command": " ".join([os.path.basename(sys.argv[0])] + (argv or sys.argv[1:]))}
     with open(os.path.join(args.out, "results.json"), "w") as f:
         json.dump(report, f, indent=1, allow_nan=True)
