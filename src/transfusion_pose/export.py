@@ -46,23 +46,19 @@ class TwoViewExport(nn.Module):
 
 def _onednn_linear(x, weight, bias):
     # oneDNN GEMM: on the reference stack aten's fp32 GEMM goes to OpenBLAS with AVX2 kernels,
-    # while oneDNN JIT-compiles for the CPU it runs on (AVX-512 there). Weights pass through
-    # to_mkldnn so that freezing turns them into oneDNN constants (no per-call weight reorder).
-    return torch._C._nn.mkldnn_linear(x.to_mkldnn(), weight.to_mkldnn(), bias).to_dense()
+    # while oneDNN JIT-compiles for the CPU it runs on (AVX-512 there), ~1.6x faster.
+    return torch._C._nn.mkldnn_linear(x.to_mkldnn(), weight, bias).to_dense()
 
 
 class FastTwoViewExport(nn.Module):
     """Same signature, parameters and maths as TwoViewExport, rewritten for CPU inference.
 
     * every Linear through oneDNN (see _onednn_linear);
-    * attention one head at a time, all products as oneDNN matmuls on oneDNN tensors and the
-      softmax applied to the oneDNN tensor, so only one head's [N,N] scores exists at a time
-      (peak memory, cache) and no per-head slicing copies are made; the 1/sqrt(d_head) scale
-      is folded into the query weights and the value bias is added after A.V (rows of A sum
-      to one, so A.(V + b) = A.V + b);
+    * attention one head at a time, QK^T and AV as oneDNN matmuls with the softmax applied to
+      the oneDNN tensor, so only one head's [N,N] scores exists at a time (peak memory / cache);
     * ConvTranspose2d(k4,s2,p1) + BN as four 2x2 "phase" convolutions with the BN folded in,
       interleaved into the 2x output: oneDNN convolutions instead of slow_conv_transpose2d.
-    Results differ from the reference graph only by float32 rounding (~1e-6).
+    Results differ from the reference graph only by float32 summation order (~1e-6).
     Inference only (mkldnn ops have no autograd here); rebuild the eager model for training.
     """
 
@@ -84,38 +80,27 @@ class FastTwoViewExport(nn.Module):
                     k = weight[:, :, taps[a]][:, :, :, taps[b]].permute(1, 0, 2, 3)
                     self.register_buffer(f"deconv_phase_{a}{b}",
                                          (k * scale[:, None, None, None]).contiguous())
-            for i, layer in enumerate(model.global_encoder.layers):
-                mha = layer.self_attn
-                e = mha.embed_dim
-                heads = mha.num_heads
-                dh = e // heads
-                w, b = mha.in_proj_weight, mha.in_proj_bias
-                # per head: scaled query projection, key projection, value projection (no bias)
-                self.register_buffer(f"q_weight_{i}", (w[:e] / math.sqrt(dh)).reshape(heads, dh, e).clone())
-                self.register_buffer(f"q_bias_{i}", (b[:e] / math.sqrt(dh)).reshape(heads, dh).clone())
-                self.register_buffer(f"k_weight_{i}", w[e:2 * e].reshape(heads, dh, e).clone())
-                self.register_buffer(f"k_bias_{i}", b[e:2 * e].reshape(heads, dh).clone())
-                self.register_buffer(f"v_weight_{i}", w[2 * e:].reshape(heads, dh, e).clone())
-                self.register_buffer(f"v_bias_{i}", b[2 * e:].reshape(heads, dh).clone())
 
-    def _attention(self, i, mha, query, value):
-        q_w, q_b = getattr(self, f"q_weight_{i}"), getattr(self, f"q_bias_{i}")
-        k_w, k_b = getattr(self, f"k_weight_{i}"), getattr(self, f"k_bias_{i}")
-        v_w, v_b = getattr(self, f"v_weight_{i}"), getattr(self, f"v_bias_{i}")
-        query_mk = query.to_mkldnn()
-        value_mk = value.to_mkldnn()
+    def _attention(self, mha, query, value):
+        n, e = query.shape
+        heads = mha.num_heads
+        dh = e // heads
+        w, b = mha.in_proj_weight, mha.in_proj_bias
+        qk = _onednn_linear(query, w[: 2 * e], b[: 2 * e])
+        v = _onednn_linear(value, w[2 * e:], b[2 * e:])
+        q = qk[:, :e] / math.sqrt(dh)
         outs = []
-        for h in range(mha.num_heads):
-            q = torch._C._nn.mkldnn_linear(query_mk, q_w[h].to_mkldnn(), q_b[h])   # [N, dh]
-            k = torch._C._nn.mkldnn_linear(query_mk, k_w[h].to_mkldnn(), k_b[h])   # [N, dh]
-            v_t = torch._C._nn.mkldnn_linear(v_w[h].to_mkldnn(), value_mk, None)   # [dh, N]
-            attn = torch.softmax(torch._C._nn.mkldnn_linear(q, k, None), -1)      # [N, N]
-            outs.append(torch._C._nn.mkldnn_linear(attn, v_t, v_b[h]).to_dense())  # [N, dh]
+        for h in range(heads):
+            cols = slice(h * dh, (h + 1) * dh)
+            scores = torch._C._nn.mkldnn_linear(q[:, cols].contiguous().to_mkldnn(),
+                                                qk[:, e:][:, cols].contiguous(), None)
+            attn = torch.softmax(scores, -1)
+            outs.append(torch._C._nn.mkldnn_linear(attn, v[:, cols].t().contiguous(), None).to_dense())
         return _onednn_linear(torch.cat(outs, 1), mha.out_proj.weight, mha.out_proj.bias)
 
     def _encoder(self, tokens, pos):
-        for i, layer in enumerate(self.model.global_encoder.layers):
-            attn = self._attention(i, layer.self_attn, tokens + pos, tokens)
+        for layer in self.model.global_encoder.layers:
+            attn = self._attention(layer.self_attn, tokens + pos, tokens)
             tokens = layer.norm1(tokens + attn)
             hidden = F.relu(_onednn_linear(tokens, layer.linear1.weight, layer.linear1.bias))
             tokens = layer.norm2(tokens + _onednn_linear(hidden, layer.linear2.weight,

@@ -251,10 +251,26 @@ class PairStream(torch.utils.data.IterableDataset):
         supervised = supervised_channels(a.channels, a.supervise_all_channels)
         step = self.start_step + wid
         while True:
-            batch = [make_example(sample_views(cache.get(step * a.batch_size + k)), a.image_size,
-                                  a.gpe_frame, supervised) for k in range(a.batch_size)]
+            batch = [make_example(sample_views(robust_sample(cache, step * a.batch_size + k)),
+                                  a.image_size, a.gpe_frame, supervised) for k in range(a.batch_size)]
             yield collate(batch)
             step += nworkers
+
+
+# Stand-in indices for samples the sampler cannot make (far beyond any step budget).
+SUBSTITUTE_OFFSET = 100_000_000
+
+
+def robust_sample(cache, index, tries=5):
+    """cache.get(index), or, where the sampler raises ValueError for that index (e.g. a pose
+    whose root ends up behind a camera), the first of index + k*SUBSTITUTE_OFFSET that works:
+    deterministic, so every run and variant gets the same substitute."""
+    for k in range(tries):
+        try:
+            return cache.get(index + k * SUBSTITUTE_OFFSET)
+        except ValueError as exc:
+            print(f"sample {index + k * SUBSTITUTE_OFFSET}: {exc}; using a substitute", flush=True)
+    raise ValueError(f"sample: {tries} substitutes of index {index} failed")
 
 
 def validation_set(args, cache_dir):
@@ -269,8 +285,8 @@ def validation_set(args, cache_dir):
     sampler = make_sampler(VAL_SEED_BASE, args.image_size, scale_jitter=0.0, shift_jitter=0.0)
     supervised = supervised_channels(args.channels, args.supervise_all_channels)
     from tqdm import tqdm
-    examples = [make_example(sample_views(sampler.sample(i)), args.image_size, args.gpe_frame,
-                             supervised)
+    examples = [make_example(sample_views(robust_sample(SampleCache(None, sampler), i)),
+                             args.image_size, args.gpe_frame, supervised)
                 for i in tqdm(range(args.val_pairs), desc="validation pairs", leave=False)]
     batch = collate(examples)
     tmp = path + ".tmp.npz"

@@ -312,3 +312,17 @@ def test_evaluate_poses_hand_made():
     assert m["jdr_visible"] == pytest.approx(16 / 17 * 0.5 + 1 / 17 * 1.0)
     table = markdown_table({"bench": {"m": m}})
     assert "| m | 20.0 | 30.0 | 50.0 |" in table
+
+
+def test_robust_sample_substitutes_failing_indices():
+    class Flaky(StubSampler):
+        def sample(self, index):
+            if index % 2 == 1 and index < train_mod.SUBSTITUTE_OFFSET:
+                raise ValueError("root behind camera")
+            return super().sample(index)
+    cache = train_mod.SampleCache(None, Flaky(0, 32))
+    good = train_mod.robust_sample(cache, 2)
+    sub = train_mod.robust_sample(cache, 3)
+    expect = StubSampler(0, 32).sample(3 + train_mod.SUBSTITUTE_OFFSET)
+    assert np.array_equal(sub["views"][0]["image"], expect["views"][0]["image"])
+    assert np.array_equal(good["views"][1]["image"], StubSampler(0, 32).sample(2)["views"][1]["image"])

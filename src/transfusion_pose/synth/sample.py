@@ -200,22 +200,30 @@ class PairSampler:
 
     def sample(self, index):
         rng = np.random.default_rng([self.seed, int(index)])
-        rig = self.rig if self.rig is not None else sample_rig(rng, self.n_cameras)
-        centre, radius = capture_area(rig)
-        a, b = rig.pairs[rng.integers(len(rig.pairs))]
-        if rng.random() < 0.5:
-            a, b = b, a
-        cams = [rig.camera(a).model, rig.camera(b).model]
-        # a pose whose root both cameras see (a handful of tries, then accept)
-        for _ in range(20):
-            pose = sample_pose(rng, centre, radius)
-            root = np.array([pose.root_xy[0], pose.root_xy[1], 0.9])
-            if all(c.depth(root[None])[0] > 0.8 and c.in_image(c.project(root[None]), 0)[0]
-                   for c in cams):
+        # Draw rig, pair and pose until both cameras see the root in front of them; a rig whose
+        # pair cannot see the capture area is redrawn rather than accepted (a root behind a
+        # camera has no crop).
+        for _ in range(100):
+            rig = self.rig if self.rig is not None else sample_rig(rng, self.n_cameras)
+            centre, radius = capture_area(rig)
+            a, b = rig.pairs[rng.integers(len(rig.pairs))]
+            if rng.random() < 0.5:
+                a, b = b, a
+            cams = [rig.camera(a).model, rig.camera(b).model]
+            for _ in range(20):
+                pose = sample_pose(rng, centre, radius)
+                root = np.array([pose.root_xy[0], pose.root_xy[1], 0.9])
+                if all(c.depth(root[None])[0] > 0.8 and c.in_image(c.project(root[None]), 0)[0]
+                       for c in cams):
+                    break
+            world = sample_world(rng, rig, occluders=self.occluders, person_xy=pose.root_xy,
+                                 bank=self.bank)
+            body = pose_body(world.shape, pose)
+            if all(c.depth(body.root[None])[0] > 0.5 for c in cams):
                 break
-        world = sample_world(rng, rig, occluders=self.occluders, person_xy=pose.root_xy,
-                             bank=self.bank)
-        body = pose_body(world.shape, pose)
+        else:
+            raise ValueError(f"PairSampler: no pose seen by both cameras of a pair after 100 "
+                             f"draws (seed {self.seed}, index {index})")
         owners = joint_owners(body)
         views = []
         for cam in cams:
