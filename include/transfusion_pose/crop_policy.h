@@ -1,13 +1,12 @@
-// Which square each view's network input is cut from: an external person ROI when one is fresh, else
-// the last triangulated 3D root projected with the reference box rule (the feedback loop), else the
-// full-frame square (at start, and once the track is older than track_timeout).
+// Which square each view's network input is cut from: an external person ROI when one is fresh,
+// else the last triangulated 3D root projected with the reference box rule (the feedback loop),
+// else the full-frame square (at start, and once the track is older than track_timeout).
 #pragma once
 
-#include <map>
-#include <string>
-
 #include <Eigen/Core>
+#include <map>
 #include <opencv2/core.hpp>
+#include <string>
 
 #include "transfusion_pose/camera_model.h"
 #include "transfusion_pose/crop.h"
@@ -37,8 +36,7 @@ class CropPolicy {
   bool hasRoot() const { return has_root_; }
 
   // The crop for `camera` at `time`; `source` (optional) says which rule chose it.
-  Crop choose(const CameraModel& camera, int size, double time,
-              CropSource* source = nullptr) const;
+  Crop choose(const CameraModel& camera, int size, double time, CropSource* source = nullptr) const;
 
   // A crop is usable when it is finite, at least min_side, and overlaps the image.
   bool usable(const Crop& crop, int width, int height) const;

@@ -1,7 +1,7 @@
-// Accuracy of a pose file against ground truth, as the official evaluation: MPJPE in mm in the world
-// frame without alignment (mean over frames of the per-frame joint mean), and the 2D joint detection
-// rate (JDR: a joint counts when within threshold original pixels of the truth, rate per joint over
-// all views and frames, then averaged over joints).
+// Accuracy of a pose file against ground truth, as the official evaluation: MPJPE in mm in the
+// world frame without alignment (mean over frames of the per-frame joint mean), and the 2D joint
+// detection rate (JDR: a joint counts when within threshold original pixels of the truth, rate per
+// joint over all views and frames, then averaged over joints).
 #pragma once
 
 #include <array>
@@ -17,18 +17,18 @@ namespace transfusion_pose {
 double jdrThreshold(int network_image_size);
 
 struct Evaluation {
-  int frames = 0;                // predicted frames with ground truth
-  int unmatched_frames = 0;      // predicted frames without ground truth (ignored)
-  int missing_joints = 0;        // predicted joints not triangulated (left out of MPJPE)
-  double mpjpe_mm = 0;           // NaN when nothing was triangulated
+  int frames = 0;            // predicted frames with ground truth
+  int unmatched_frames = 0;  // predicted frames without ground truth (ignored)
+  int missing_joints = 0;    // predicted joints not triangulated (left out of MPJPE)
+  double mpjpe_mm = 0;       // NaN when nothing was triangulated
   std::array<double, kNumJoints> mpjpe_per_joint_mm{};
   int occluded_frames = 0;       // frames where some joint is not visible in some view
   double mpjpe_occluded_mm = 0;  // MPJPE over those frames (NaN when none)
   double jdr_threshold_px = 0;
-  int jdr_views = 0;             // view records compared
-  double jdr = 0;                // in [0, 1]
+  int jdr_views = 0;  // view records compared
+  double jdr = 0;     // in [0, 1]
   std::array<double, kNumJoints> jdr_per_joint{};
-  double jdr_visible = 0;        // JDR over visible ground-truth joints only
+  double jdr_visible = 0;  // JDR over visible ground-truth joints only
 };
 
 // Joints are matched by name when both files list joint_names. Throws std::runtime_error when the

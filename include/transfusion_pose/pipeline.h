@@ -1,17 +1,16 @@
 // The live pipeline without ROS: for one synchronised set of views, each rig pair goes through
-// PairFusion (crop -> GPE rays -> cross-view network -> heatmap decoding), then all views' 2D joints
-// are triangulated. The nodelets and offline_pipeline are thin adapters over these two steps, so the
-// offline and the live graph run the same code.
+// PairFusion (crop -> GPE rays -> cross-view network -> heatmap decoding), then all views' 2D
+// joints are triangulated. The nodelets and offline_pipeline are thin adapters over these two
+// steps, so the offline and the live graph run the same code.
 #pragma once
 
+#include <Eigen/Geometry>
 #include <array>
 #include <memory>
+#include <opencv2/core.hpp>
 #include <string>
 #include <utility>
 #include <vector>
-
-#include <Eigen/Geometry>
-#include <opencv2/core.hpp>
 
 #include "transfusion_pose/camera_model.h"
 #include "transfusion_pose/crop.h"
@@ -26,9 +25,9 @@ struct NetworkMetadata;
 
 // One camera of a synchronised set. The pointers must outlive the call they are passed to.
 struct ViewInput {
-  const cv::Mat* image = nullptr;          // BGR CV_8UC3, camera->width() x camera->height()
-  const CameraModel* camera = nullptr;     // intrinsics + world_T_cam at the image stamp
-  Crop crop;                               // the square the network sees (see CropPolicy)
+  const cv::Mat* image = nullptr;       // BGR CV_8UC3, camera->width() x camera->height()
+  const CameraModel* camera = nullptr;  // intrinsics + world_T_cam at the image stamp
+  Crop crop;                            // the square the network sees (see CropPolicy)
 };
 
 struct ViewOutput {
@@ -60,7 +59,8 @@ class PairFusion {
   void setOptions(const PairFusionOptions& options) { options_ = options; }
 
   struct StageTimes {
-    double crop_ms = 0, rays_ms = 0, normalise_ms = 0, inference_ms = 0, decode_ms = 0, total_ms = 0;
+    double crop_ms = 0, rays_ms = 0, normalise_ms = 0, inference_ms = 0, decode_ms = 0,
+           total_ms = 0;
   };
   const StageTimes& lastStageTimes() const { return times_; }
 

@@ -4,12 +4,11 @@
 // Optional keys may be absent (the ground truth has no confidences, predictions no "visible").
 #pragma once
 
+#include <Eigen/Core>
 #include <map>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
-#include <opencv2/core.hpp>
 
 namespace transfusion_pose {
 

@@ -4,9 +4,8 @@
 #include <cmath>
 #include <limits>
 #include <map>
-#include <stdexcept>
-
 #include <nlohmann/json.hpp>
+#include <stdexcept>
 
 namespace transfusion_pose {
 

@@ -26,11 +26,10 @@ void checkView(const ViewInput& view, int image_size, const char* which) {
   if (view.image->type() != CV_8UC3)
     throw std::invalid_argument("PairFusion: camera " + name + ": image must be BGR CV_8UC3");
   if (view.image->cols != view.camera->width() || view.image->rows != view.camera->height())
-    throw std::invalid_argument("PairFusion: camera " + name + ": image is " +
-                                std::to_string(view.image->cols) + "x" +
-                                std::to_string(view.image->rows) + " but the camera model is " +
-                                std::to_string(view.camera->width()) + "x" +
-                                std::to_string(view.camera->height()));
+    throw std::invalid_argument(
+        "PairFusion: camera " + name + ": image is " + std::to_string(view.image->cols) + "x" +
+        std::to_string(view.image->rows) + " but the camera model is " +
+        std::to_string(view.camera->width()) + "x" + std::to_string(view.camera->height()));
   if (view.crop.size() != image_size)
     throw std::invalid_argument("PairFusion: camera " + name + ": crop size " +
                                 std::to_string(view.crop.size()) + " != network image size " +
@@ -163,8 +162,8 @@ FrameOutput Pipeline::process(const std::vector<ViewInput>& views) {
     const size_t a = pair.first, b = pair.second;
     if (a >= views.size() || b >= views.size())
       throw std::invalid_argument("Pipeline: pair (" + std::to_string(a) + ", " +
-                                  std::to_string(b) + ") but only " +
-                                  std::to_string(views.size()) + " views");
+                                  std::to_string(b) + ") but only " + std::to_string(views.size()) +
+                                  " views");
     if (views[a].image == nullptr || views[b].image == nullptr) continue;
     if (done[a] && done[b]) continue;
     std::array<ViewOutput, 2> result = fusion_.run(views[a], views[b]);

@@ -3,10 +3,9 @@
 #include <cmath>
 #include <fstream>
 #include <limits>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <stdexcept>
-
-#include <nlohmann/json.hpp>
 
 namespace transfusion_pose {
 
@@ -69,7 +68,8 @@ PoseFile parsePoseFile(const std::string& json_text, const std::string& source) 
   if (root.contains("world_frame")) file.world_frame = root["world_frame"].get<std::string>();
   if (root.contains("joint_names")) {
     if (!root["joint_names"].is_array()) fail(source, "joint_names", "expected a list");
-    for (const json& name : root["joint_names"]) file.joint_names.push_back(name.get<std::string>());
+    for (const json& name : root["joint_names"])
+      file.joint_names.push_back(name.get<std::string>());
   }
   if (!root.contains("frames") || !root["frames"].is_array())
     fail(source, "frames", "missing or not a list");

@@ -3,16 +3,6 @@
 // one worker thread that always takes the newest synchronised set of each pair (older sets are
 // dropped and counted, never queued; pairs are served round-robin). Publishes Keypoints2D per view
 // with the input header, plus lazily drawn debug and heatmap images.
-#include <algorithm>
-#include <atomic>
-#include <condition_variable>
-#include <memory>
-#include <mutex>
-#include <string>
-#include <thread>
-#include <vector>
-
-#include <boost/bind/bind.hpp>
 #include <cv_bridge/cv_bridge.h>
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <image_transport/image_transport.h>
@@ -22,14 +12,24 @@
 #include <message_filters/sync_policies/exact_time.h>
 #include <message_filters/synchronizer.h>
 #include <nodelet/nodelet.h>
-#include <opencv2/imgproc.hpp>
-#include <pluginlib/class_list_macros.hpp>
 #include <ros/ros.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/Image.h>
 #include <sensor_msgs/RegionOfInterest.h>
 #include <tf2_ros/buffer.h>
 #include <tf2_ros/transform_listener.h>
+
+#include <algorithm>
+#include <atomic>
+#include <boost/bind/bind.hpp>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
+#include <opencv2/imgproc.hpp>
+#include <pluginlib/class_list_macros.hpp>
+#include <string>
+#include <thread>
+#include <vector>
 
 #include "ros_conversions.h"
 #include "running_stats.h"
@@ -279,11 +279,10 @@ void PairFusionNodelet::onInit() {
 
   updater_ = std::make_unique<diagnostic_updater::Updater>(nh, pnh, getName());
   updater_->setHardwareID("transfusion_pose");
-  for (size_t i = 0; i < pairs.size(); ++i) setUpPair(static_cast<int>(i), pairs[i].first, pairs[i].second);
-  diagnostics_timer_ =
-      nh.createWallTimer(ros::WallDuration(1.0), [this](const ros::WallTimerEvent&) {
-        updater_->force_update();
-      });
+  for (size_t i = 0; i < pairs.size(); ++i)
+    setUpPair(static_cast<int>(i), pairs[i].first, pairs[i].second);
+  diagnostics_timer_ = nh.createWallTimer(
+      ros::WallDuration(1.0), [this](const ros::WallTimerEvent&) { updater_->force_update(); });
   sync_timer_ = nh.createWallTimer(ros::WallDuration(sync_check_period_),
                                    [this](const ros::WallTimerEvent&) { checkSynchronisation(); });
   worker_ = std::thread(&PairFusionNodelet::workerLoop, this);
@@ -302,8 +301,7 @@ void PairFusionNodelet::setUpPair(int index, const std::string& a, const std::st
     const RigCamera& rc = cameras_[p->cam[v]]->rig;
     p->image_sub[v].subscribe(*it_, rc.image_topic, 1, hints);
     p->info_sub[v].subscribe(nh, rc.camera_info_topic, 1);
-    p->image_sub[v].registerCallback(
-        [p, v](const ImageConstPtr&) { ++p->received[2 * v]; });
+    p->image_sub[v].registerCallback([p, v](const ImageConstPtr&) { ++p->received[2 * v]; });
     p->info_sub[v].registerCallback(
         [p, v](const CameraInfoConstPtr&) { ++p->received[2 * v + 1]; });
   }
@@ -356,11 +354,13 @@ void PairFusionNodelet::onSynchronised(Pair* pair, const ImageConstPtr& image_a,
 
 void PairFusionNodelet::onSkeleton(const Skeleton3DConstPtr& msg) {
   const int rhip = jointIndex("rhip"), lhip = jointIndex("lhip");
-  const bool has_root = msg->num_views.size() == static_cast<size_t>(kNumJoints) &&
-                        (msg->num_views[0] > 0 || (msg->num_views[rhip] > 0 && msg->num_views[lhip] > 0));
+  const bool has_root =
+      msg->num_views.size() == static_cast<size_t>(kNumJoints) &&
+      (msg->num_views[0] > 0 || (msg->num_views[rhip] > 0 && msg->num_views[lhip] > 0));
   if (!has_root) return;
   std::lock_guard<std::mutex> lock(policy_mutex_);
-  policy_->setRoot(Eigen::Vector3d(msg->root.x, msg->root.y, msg->root.z), msg->header.stamp.toSec());
+  policy_->setRoot(Eigen::Vector3d(msg->root.x, msg->root.y, msg->root.z),
+                   msg->header.stamp.toSec());
 }
 
 void PairFusionNodelet::onRoi(const std::string& camera,
@@ -492,9 +492,9 @@ void PairFusionNodelet::process(Pair& pair, const ImageConstPtr images[2],
 
   for (int v = 0; v < 2; ++v) {
     Camera& camera = *cameras_[pair.cam[v]];
-    Keypoints2D msg = toKeypoints(out[v].joints, out[v].crop, camera.rig.name,
-                                  static_cast<int>(images[v]->width),
-                                  static_cast<int>(images[v]->height));
+    Keypoints2D msg =
+        toKeypoints(out[v].joints, out[v].crop, camera.rig.name, static_cast<int>(images[v]->width),
+                    static_cast<int>(images[v]->height));
     msg.header = images[v]->header;
     camera.keypoints_pub.publish(msg);
   }
@@ -520,8 +520,8 @@ void PairFusionNodelet::publishDebug(Camera& camera, const Image& image_msg, con
   const double scale = std::max(1.0, std::max(image.cols, image.rows) / 640.0);
   const int thick = static_cast<int>(std::lround(2 * scale));
   const cv::Rect2d box = view.crop.box();
-  cv::rectangle(canvas, cv::Point2d(box.x, box.y), cv::Point2d(box.x + box.width, box.y + box.height),
-                cv::Scalar(0, 255, 0), thick);
+  cv::rectangle(canvas, cv::Point2d(box.x, box.y),
+                cv::Point2d(box.x + box.width, box.y + box.height), cv::Scalar(0, 255, 0), thick);
   auto point = [&](int j) { return cv::Point2d(view.joints[j].x, view.joints[j].y); };
   for (const auto& limb : limbs()) {
     if (!view.joints[limb.first].valid || !view.joints[limb.second].valid) continue;
@@ -541,8 +541,8 @@ void PairFusionNodelet::publishDebug(Camera& camera, const Image& image_msg, con
   camera.debug_pub.publish(cv_bridge::CvImage(image_msg.header, "bgr8", canvas).toImageMsg());
 }
 
-void PairFusionNodelet::publishHeatmap(Camera& camera, const Image& image_msg,
-                                       const cv::Mat& image, const ViewOutput& view) {
+void PairFusionNodelet::publishHeatmap(Camera& camera, const Image& image_msg, const cv::Mat& image,
+                                       const ViewOutput& view) {
   const NetworkMetadata& meta = network_->metadata();
   const int hm = meta.heatmapSize();
   if (view.heatmaps.size() != static_cast<size_t>(meta.channels * hm * hm)) return;

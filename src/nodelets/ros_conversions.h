@@ -1,16 +1,17 @@
-// ROS <-> core conversions shared by the nodelets: CameraInfo -> CameraIntrinsics, TF -> Isometry3d,
-// Keypoints2D <-> Joint2D, Skeleton3DEstimate -> Skeleton3D. Header-only, ROS side only.
+// ROS <-> core conversions shared by the nodelets: CameraInfo -> CameraIntrinsics, TF ->
+// Isometry3d, Keypoints2D <-> Joint2D, Skeleton3DEstimate -> Skeleton3D. Header-only, ROS side
+// only.
 #pragma once
-
-#include <cmath>
-#include <string>
-#include <vector>
 
 #include <geometry_msgs/Point.h>
 #include <geometry_msgs/TransformStamped.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/RegionOfInterest.h>
 #include <tf2_eigen/tf2_eigen.h>
+
+#include <cmath>
+#include <string>
+#include <vector>
 
 #include "transfusion_pose/Keypoints2D.h"
 #include "transfusion_pose/Skeleton3D.h"

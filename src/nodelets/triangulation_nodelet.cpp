@@ -1,24 +1,25 @@
-// TriangulationNodelet: gathers the Keypoints2D of every camera of the rig by stamp, triangulates as
-// soon as all live cameras reported (or after ~max_wait with whatever >= ~min_views came), and
+// TriangulationNodelet: gathers the Keypoints2D of every camera of the rig by stamp, triangulates
+// as soon as all live cameras reported (or after ~max_wait with whatever >= ~min_views came), and
 // publishes Skeleton3D (also the crop feedback of the pair nodelet), rviz markers and REP-155 TF
-// frames. A dead or late camera never stalls the output; stamps going backwards (bag loop) reset it.
-#include <algorithm>
-#include <map>
-#include <memory>
-#include <mutex>
-#include <string>
-#include <vector>
-
+// frames. A dead or late camera never stalls the output; stamps going backwards (bag loop) reset
+// it.
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <geometry_msgs/TransformStamped.h>
 #include <nodelet/nodelet.h>
-#include <pluginlib/class_list_macros.hpp>
 #include <ros/ros.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <tf2_ros/buffer.h>
 #include <tf2_ros/transform_broadcaster.h>
 #include <tf2_ros/transform_listener.h>
 #include <visualization_msgs/MarkerArray.h>
+
+#include <algorithm>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <pluginlib/class_list_macros.hpp>
+#include <string>
+#include <vector>
 
 #include "ros_conversions.h"
 #include "running_stats.h"
@@ -128,8 +129,10 @@ bool TriangulationNodelet::readParameters() {
     return false;
   }
   const std::vector<std::pair<const char*, double>> positive = {
-      {"max_wait", max_wait_}, {"camera_timeout", camera_timeout_},
-      {"backwards_tolerance", backwards_tolerance_}, {"marker_lifetime", marker_lifetime_}};
+      {"max_wait", max_wait_},
+      {"camera_timeout", camera_timeout_},
+      {"backwards_tolerance", backwards_tolerance_},
+      {"marker_lifetime", marker_lifetime_}};
   for (const auto& p : positive)
     if (!(p.second > 0)) {
       NODELET_FATAL("~%s: must be > 0, got %g", p.first, p.second);
@@ -190,9 +193,8 @@ void TriangulationNodelet::onInit() {
 
   updater_ = std::make_unique<diagnostic_updater::Updater>(nh, pnh, getName());
   updater_->setHardwareID("transfusion_pose");
-  updater_->add("triangulation", [this](diagnostic_updater::DiagnosticStatusWrapper& status) {
-    diagnose(status);
-  });
+  updater_->add("triangulation",
+                [this](diagnostic_updater::DiagnosticStatusWrapper& status) { diagnose(status); });
 
   for (size_t c = 0; c < cameras_.size(); ++c) {
     Camera& camera = *cameras_[c];
@@ -349,8 +351,8 @@ void TriangulationNodelet::publish(const Group& group) {
                              intrinsics.width, intrinsics.height);
       continue;
     }
-    const std::string& frame = msg->header.frame_id.empty() ? camera.rig.frame_id
-                                                            : msg->header.frame_id;
+    const std::string& frame =
+        msg->header.frame_id.empty() ? camera.rig.frame_id : msg->header.frame_id;
     try {
       models.emplace_back(intrinsics, worldTcam(camera, frame, group.stamp), camera.rig.name);
     } catch (const std::invalid_argument& e) {

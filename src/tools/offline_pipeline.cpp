@@ -1,24 +1,23 @@
 // offline_pipeline: runs the live Pipeline (pair fusion + triangulation) over a folder of
 // synchronised frames, writes the pose JSON, and with --gt prints MPJPE / JDR as one JSON line.
+#include <dirent.h>
 #include <sys/stat.h>
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
-#include <cctype>
 #include <cstdio>
 #include <cstdlib>
-#include <dirent.h>
 #include <iostream>
 #include <map>
 #include <memory>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <set>
 #include <stdexcept>
 #include <string>
 #include <vector>
-
-#include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
 
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/evaluation.h"
@@ -42,7 +41,8 @@ const char* kUsage =
     "confidence, num_views, views{camera: joints_2d, confidence, crop [x,y,w,h]}]).\n"
     "\n"
     "  --gt GT.json   ground truth in the same layout; prints one JSON line with MPJPE (mm, world\n"
-    "                 frame, no alignment: overall, per joint, on frames with occluded joints) and\n"
+    "                 frame, no alignment: overall, per joint, on frames with occluded joints) "
+    "and\n"
     "                 JDR (2D joints within 0.5 * image_size / 10 original pixels of the truth)\n"
     "  --crop MODE    gt: box from the ground-truth root (the paper's protocol; needs --gt);\n"
     "                 feedback (default): from the previous frame's triangulated root, full frame\n"
@@ -89,16 +89,26 @@ Args parseArgs(int argc, char** argv) {
     }
     if (i + 1 >= argc) usageError(flag + ": missing value");
     const std::string value = argv[++i];
-    if (flag == "--rig") args.rig = value;
-    else if (flag == "--frames") args.frames = value;
-    else if (flag == "--model") args.model = value;
-    else if (flag == "--out") args.out = value;
-    else if (flag == "--gt") args.gt = value;
-    else if (flag == "--crop") args.crop = value;
-    else if (flag == "--view-rule") args.view_rule = value;
-    else if (flag == "--threads") args.threads = parseInt(flag, value);
-    else if (flag == "--limit") args.limit = parseInt(flag, value);
-    else usageError("unknown argument '" + flag + "'");
+    if (flag == "--rig")
+      args.rig = value;
+    else if (flag == "--frames")
+      args.frames = value;
+    else if (flag == "--model")
+      args.model = value;
+    else if (flag == "--out")
+      args.out = value;
+    else if (flag == "--gt")
+      args.gt = value;
+    else if (flag == "--crop")
+      args.crop = value;
+    else if (flag == "--view-rule")
+      args.view_rule = value;
+    else if (flag == "--threads")
+      args.threads = parseInt(flag, value);
+    else if (flag == "--limit")
+      args.limit = parseInt(flag, value);
+    else
+      usageError("unknown argument '" + flag + "'");
   }
   if (args.rig.empty()) usageError("--rig is required");
   if (args.frames.empty()) usageError("--frames is required");
@@ -217,7 +227,8 @@ int main(int argc, char** argv) {
           ++missing_images;
           continue;
         }
-        frame_images[c] = cv::imread(path->second, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION);
+        frame_images[c] =
+            cv::imread(path->second, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION);
         if (frame_images[c].empty()) throw std::runtime_error(path->second + ": cannot read image");
         views[c].image = &frame_images[c];
         if (args.crop == "gt")
@@ -266,7 +277,8 @@ int main(int argc, char** argv) {
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     nlohmann::json line;
     if (!args.gt.empty())
-      line = nlohmann::json::parse(tp::toJsonLine(tp::evaluate(out, gt, tp::jdrThreshold(image_size))));
+      line = nlohmann::json::parse(
+          tp::toJsonLine(tp::evaluate(out, gt, tp::jdrThreshold(image_size))));
     line["processed_frames"] = ids.size();
     line["missing_images"] = missing_images;
     line["crop"] = args.crop;

@@ -198,6 +198,7 @@ def training_rig_file(k, cameras, path, train_seed=0):
         if len(rig.cameras) == cameras:
             found += 1
             if found == k:
+                os.makedirs(os.path.dirname(path), exist_ok=True)
                 save_rig(rig, path)
                 return path
     raise ValueError(f"cameras: no training rig with {cameras} cameras found")

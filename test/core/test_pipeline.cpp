@@ -1,8 +1,6 @@
 // The ROS-free pipeline: PairFusion on a seeded random 64-px export (exported at test time through
 // scripts/export_model.py), the triangulation step, the body frame, the crop policy and the pose
 // file / evaluation maths.
-#include "transfusion_pose/pipeline.h"
-
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -10,14 +8,14 @@
 #include <cstdlib>
 #include <filesystem>
 #include <memory>
+#include <opencv2/imgproc.hpp>
 #include <string>
 #include <vector>
-
-#include <opencv2/imgproc.hpp>
 
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/evaluation.h"
 #include "transfusion_pose/network.h"
+#include "transfusion_pose/pipeline.h"
 #include "transfusion_pose/pose_file.h"
 #include "transfusion_pose/skeleton.h"
 
@@ -104,8 +102,9 @@ class PipelineNetwork : public ::testing::Test {
     tp::keepLargeAllocationsResident();
     dir_ = fs::temp_directory_path() / ("tp_pipeline_" + std::to_string(::getpid()));
     fs::create_directories(dir_);
-    const std::string exporter = std::string("MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=4294967295 "
-                                             "/usr/bin/python3 '") +
+    const std::string exporter = std::string(
+                                     "MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=4294967295 "
+                                     "/usr/bin/python3 '") +
                                  TRANSFUSION_POSE_SOURCE_DIR + "/scripts/export_model.py' " +
                                  "--image-size " + std::to_string(kImageSize) + " --seed 5 ";
     const std::string cmd = exporter + "--out '" + (dir_ / "world.pt").string() + "' > '" +
@@ -178,8 +177,8 @@ TEST_F(PipelineNetwork, PairFusionDecodesInsideTheCropAndMatchesItsHeatmaps) {
       EXPECT_GE(joint.y, box.y - 1e-6);
       EXPECT_LT(joint.y, box.y + box.height);
     }
-    const auto again = tp::decodeHeatmaps(out[v].heatmaps.data(), fusion.metadata().channels, hm, hm,
-                                          in.crop, fusion.metadata().union_to_h36m, false);
+    const auto again = tp::decodeHeatmaps(out[v].heatmaps.data(), fusion.metadata().channels, hm,
+                                          hm, in.crop, fusion.metadata().union_to_h36m, false);
     for (int j = 0; j < tp::kNumJoints; ++j) {
       EXPECT_DOUBLE_EQ(again[j].x, out[v].joints[j].x);
       EXPECT_DOUBLE_EQ(again[j].y, out[v].joints[j].y);
@@ -339,9 +338,9 @@ TEST(BodyPose, Rep155AxesFromHipsAndNeck) {
   skeleton.valid = true;
   const Eigen::Isometry3d pose = tp::bodyPose(skeleton);
   EXPECT_LT((pose.translation() - Eigen::Vector3d(0, 0, 0.93)).norm(), 1e-9);  // hip midpoint
-  EXPECT_LT((pose.linear().col(2) - Eigen::Vector3d::UnitZ()).norm(), 1e-9);     // up
-  EXPECT_LT((pose.linear().col(1) - Eigen::Vector3d::UnitY()).norm(), 1e-9);     // body's left
-  EXPECT_LT((pose.linear().col(0) - Eigen::Vector3d::UnitX()).norm(), 1e-9);     // facing +x
+  EXPECT_LT((pose.linear().col(2) - Eigen::Vector3d::UnitZ()).norm(), 1e-9);   // up
+  EXPECT_LT((pose.linear().col(1) - Eigen::Vector3d::UnitY()).norm(), 1e-9);   // body's left
+  EXPECT_LT((pose.linear().col(0) - Eigen::Vector3d::UnitX()).norm(), 1e-9);   // facing +x
   EXPECT_NEAR(pose.linear().determinant(), 1.0, 1e-12);
 
   // Person turned by 90 degrees about z: the frame turns with it.
