@@ -149,6 +149,11 @@ PairFusionNodelet::~PairFusionNodelet() {
   }
   slot_cv_.notify_all();
   if (worker_.joinable()) worker_.join();
+  // Inputs go first, while the slot mutex their callbacks lock still exists.
+  sync_timer_.stop();
+  diagnostics_timer_.stop();
+  skeleton_sub_.shutdown();
+  pairs_.clear();
 }
 
 bool PairFusionNodelet::readParameters() {
@@ -186,10 +191,14 @@ bool PairFusionNodelet::readParameters() {
     NODELET_FATAL("~queue_size: must be >= 1, got %d", queue_size_);
     return false;
   }
+  if (!(tf_timeout_ >= 0)) {
+    NODELET_FATAL("~tf_timeout: must be >= 0, got %g", tf_timeout_);
+    return false;
+  }
   return positive("slop", slop_) && positive("track_timeout", crop_options_.track_timeout) &&
          positive("roi_timeout", crop_options_.roi_timeout) &&
          positive("roi_scale", crop_options_.roi_scale) &&
-         positive("sync_check_period", sync_check_period_) && tf_timeout_ >= 0;
+         positive("sync_check_period", sync_check_period_);
 }
 
 void PairFusionNodelet::onInit() {

@@ -57,6 +57,9 @@ class BagLoop(unittest.TestCase):
         self.assertGreaterEqual(int(tri.get("resets (time went back)", 0)), LOOPS - 1, f"{tri}")
         for name, pair in self.rec.pair_diagnostics().items():
             self.assertGreater(int(pair["processed"]), 0, name)
+        # static TF survives the TF buffer clears at every jump
+        missing = {k: v for k, v in tri.items() if k.startswith("missing TF") and int(v)}
+        self.assertFalse(missing, f"{tri}")
 
 
 if __name__ == "__main__":
