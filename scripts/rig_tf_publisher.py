@@ -45,7 +45,8 @@ def rig_transforms(path, stamp=None):
         t.header.stamp = stamp if stamp is not None else rospy.Time(0)
         t.header.frame_id = world
         t.child_frame_id = frame
-        t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = translation
+        tr = t.transform.translation
+        tr.x, tr.y, tr.z = translation
         (t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z,
          t.transform.rotation.w) = [q / norm for q in rotation]
         out.append(t)

@@ -86,6 +86,7 @@ class TriangulationNodelet : public nodelet::Nodelet {
   std::map<ros::Time, Group> groups_;
   ros::Time newest_seen_, last_published_, last_now_;
   bool delete_all_ = true;  // DELETEALL leads the next MarkerArray (start, reset)
+  bool heard_any_ = false;
   uint64_t published_complete_ = 0, published_partial_ = 0, dropped_few_views_ = 0, late_ = 0;
   uint64_t resets_ = 0, valid_skeletons_ = 0;
   RunningStats latency_ms_, views_used_;
@@ -181,7 +182,7 @@ void TriangulationNodelet::onInit() {
     pnh.param(name + "/keypoints_topic", camera->keypoints_topic, name + "/keypoints");
     pnh.param(name + "/camera_info_topic", camera->rig.camera_info_topic,
               camera->rig.camera_info_topic);
-    camera->last_heard = now;  // a camera that never reports stops being waited for
+    camera->last_heard = now;  // reset at the first keypoints; then silent ones are not waited for
     cameras_.push_back(std::move(camera));
   }
 
@@ -242,6 +243,12 @@ void TriangulationNodelet::onKeypoints(size_t c, const Keypoints2DConstPtr& msg)
   Camera& camera = *cameras_[c];
   ++camera.received;
   const ros::WallTime now = ros::WallTime::now();
+  if (!heard_any_) {
+    // The graph starts up slowly (model loading): wait for every camera from the first keypoints
+    // on, not from onInit.
+    for (auto& other : cameras_) other->last_heard = now;
+    heard_any_ = true;
+  }
   camera.last_heard = now;
   const std::string problem = keypointsProblem(*msg);
   if (!problem.empty()) {
@@ -277,7 +284,7 @@ bool TriangulationNodelet::complete(const Group& group, const ros::WallTime& now
   // Complete when every camera heard from within camera_timeout has reported.
   for (size_t c = 0; c < cameras_.size(); ++c)
     if (!group.views[c] && (now - cameras_[c]->last_heard).toSec() < camera_timeout_) return false;
-  return group.count >= 1;
+  return group.count >= options_.min_views;  // fewer: wait (max_wait) for more to come
 }
 
 void TriangulationNodelet::onTimer() {

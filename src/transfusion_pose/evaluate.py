@@ -79,6 +79,10 @@ def _joints2d(view):
                      for p in view.get("joints_2d", [])], dtype=np.float64).reshape(-1, 2)
 
 
+# A joint counts as hidden when this many views cannot see it (occluder or self-occlusion).
+HIDDEN_MIN_VIEWS = 2
+
+
 def jdr_threshold(image_size):
     """Official JDR radius in original pixels: 0.5 * image_size / 10."""
     return 0.5 * image_size / 10.0
@@ -89,10 +93,12 @@ def evaluate_poses(pred, gt, jdr_radius_px):
 
     MPJPE per frame = mean over the triangulated joints (missing ones are counted, not scored),
     then mean over frames; 'occluded' frames are those where the truth marks some joint of some
-    view as not visible.
+    view as not visible (as the C++ evaluation; with self-occlusion that is most frames), and
+    'hidden joints' are the joints not visible in at least HIDDEN_MIN_VIEWS views, where a
+    single view cannot see them and fusion has to help.
     """
     gt_frames = {str(f["id"]): f for f in gt["frames"]}
-    frame_err, occl_err = [], []
+    frame_err, occl_err, hidden_err = [], [], []
     per_joint = [[] for _ in JOINTS]
     missing = unmatched = 0
     jdr_hits = np.zeros(len(JOINTS))
@@ -112,7 +118,11 @@ def evaluate_poses(pred, gt, jdr_radius_px):
             frame_err.append(err[ok].mean())
             for j in np.nonzero(ok)[0]:
                 per_joint[j].append(err[j])
-        occluded = any(not all(v.get("visible", [True])) for v in g.get("views", {}).values())
+        vis = [np.asarray(v.get("visible", [True] * len(JOINTS)), bool) for v in g.get("views", {}).values()]
+        occluded = any(not v.all() for v in vis)
+        if vis:
+            hidden = (np.sum([~v for v in vis], axis=0) >= HIDDEN_MIN_VIEWS) & ok
+            hidden_err += list(err[hidden])
         if occluded and ok.any():
             occl_err.append(err[ok].mean())
         for cam, gv in g.get("views", {}).items():
@@ -138,6 +148,7 @@ def evaluate_poses(pred, gt, jdr_radius_px):
         "mpjpe_mm": mean(frame_err),
         "mpjpe_per_joint_mm": [mean(e) for e in per_joint],
         "occluded_frames": len(occl_err), "mpjpe_occluded_mm": mean(occl_err),
+        "hidden_joints": len(hidden_err), "mpjpe_hidden_joints_mm": mean(hidden_err),
         "jdr_threshold_px": jdr_radius_px,
         "jdr": float(np.nanmean(jdr_joint)) if jdr_count.any() else nan,
         "jdr_per_joint": [float(x) for x in jdr_joint],
@@ -273,16 +284,18 @@ def markdown_table(results):
     benches = list(results)
     labels = list(dict.fromkeys(l for b in benches for l in results[b]))
     head = ["model"] + [f"{b} {m}" for b in benches
-                        for m in ("MPJPE mm", "occluded MPJPE mm", "JDR %")]
+                        for m in ("MPJPE mm", "occluded-frame MPJPE mm", "hidden-joint MPJPE mm",
+                                  "JDR %")]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label in labels:
         cells = [label]
         for b in benches:
             m = results[b].get(label)
             if m is None:
-                cells += ["not measured"] * 3
+                cells += ["not measured"] * 4
             else:
                 cells += [_fmt(m["mpjpe_mm"]), _fmt(m["mpjpe_occluded_mm"]),
+                          _fmt(m.get("mpjpe_hidden_joints_mm")),
                           _fmt(100 * m["jdr"] if m["jdr"] == m["jdr"] else m["jdr"])]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -94,7 +94,7 @@ def plot_per_joint(results, joint_names, out_png, key="mpjpe_per_joint_mm", titl
     return out_png
 
 
-def plot_model_comparison(table, out_png, metrics=("mpjpe_mm", "mpjpe_occluded_mm")):
+def plot_model_comparison(table, out_png, metrics=("mpjpe_mm", "mpjpe_hidden_joints_mm")):
     """Bars of overall metrics per (benchmark, model): table = {benchmark: {model: {metric: v}}}."""
     benches = list(table)
     fig, axes = plt.subplots(1, len(benches), figsize=(5 * len(benches), 3.6), squeeze=False)

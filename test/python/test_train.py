@@ -310,8 +310,13 @@ def test_evaluate_poses_hand_made():
     assert m["mpjpe_per_joint_mm"][0] == pytest.approx(20.0)
     assert m["jdr"] == pytest.approx(0.5)          # 6 px hits (<= 6.4), 7 px misses
     assert m["jdr_visible"] == pytest.approx(16 / 17 * 0.5 + 1 / 17 * 1.0)
+    # joint 0 is hidden in 1 view only: below HIDDEN_MIN_VIEWS = 2, so no hidden joints
+    assert m["hidden_joints"] == 0
     table = markdown_table({"bench": {"m": m}})
-    assert "| m | 20.0 | 30.0 | 50.0 |" in table
+    assert "| m | 20.0 | 30.0 | n/a | 50.0 |" in table
+    gt["frames"][1]["views"]["d"] = {"joints_2d": [[10, 10]] * J, "visible": [False] * 3 + [True] * (J - 3)}
+    m = evaluate_poses(pred, gt, jdr_threshold(128))
+    assert m["hidden_joints"] == 1 and m["mpjpe_hidden_joints_mm"] == pytest.approx(30.0)
 
 
 def test_robust_sample_substitutes_failing_indices():

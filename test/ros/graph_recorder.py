@@ -41,10 +41,13 @@ class GraphRecorder:
         self.tf_listener = tf2_ros.TransformListener(self.tf_buffer)
         self._subs = []
 
-    def wait_for_graph(self, timeout=90.0):
+    def wait_for_graph(self, timeout=90.0, keypoints=True):
         """Blocks until the nodelets advertise their outputs (the model is loaded), then subscribes
-        to the inputs, so that the bag (played with wait-for-subscribers) starts after that."""
-        wanted = {SKELETON_TOPIC} | {f"/{c['name']}/keypoints" for c in self.cameras}
+        to the inputs, so that the bag (played with wait-for-subscribers) starts after that.
+        keypoints=False: only wait for the triangulation nodelet (no pair nodelet running)."""
+        wanted = {SKELETON_TOPIC}
+        if keypoints:
+            wanted |= {f"/{c['name']}/keypoints" for c in self.cameras}
         deadline = time.time() + timeout
         while time.time() < deadline and not rospy.is_shutdown():
             published = {name for name, _ in rospy.get_published_topics()}

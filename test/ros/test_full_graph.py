@@ -92,7 +92,8 @@ class FullGraph(unittest.TestCase):
     def test_markers(self):
         self.assertTrue(self.rec.markers, "no MarkerArray")
         first = self.rec.markers[0][1]
-        self.assertTrue(is_delete_all(first.markers[0]), "first MarkerArray must start with DELETEALL")
+        self.assertTrue(is_delete_all(first.markers[0]),
+                        "the first MarkerArray must start with DELETEALL")
         skeleton_stamps = {m.header.stamp.to_nsec() for _, m in self.rec.skeletons}
         joints = 0
         for _, array in self.rec.markers:
