@@ -81,7 +81,8 @@ if(CATKIN_ENABLE_TESTING)
       target_compile_definitions(${test_name} PRIVATE
                                  TRANSFUSION_POSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                  TRANSFUSION_POSE_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
-      target_link_libraries(${test_name} transfusion_pose_core)
+      # gtest_main: the test files hold only TESTs.
+      target_link_libraries(${test_name} transfusion_pose_core gtest_main)
     endif()
   endforeach()
 

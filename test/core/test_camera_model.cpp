@@ -234,8 +234,3 @@ TEST(CameraModel, RejectsBadPose) {
   pose.linear().col(0) *= -1;  // a reflection
   expectInvalid([&] { CameraModel(in, pose, "right"); }, {"right", "rotation", "determinant"});
 }
-
-int main(int argc, char** argv) {
-  ::testing::InitGoogleTest(&argc, argv);
-  return RUN_ALL_TESTS();
-}

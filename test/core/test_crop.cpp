@@ -199,8 +199,3 @@ TEST(Crop, WarpSamplesTheImageThroughTheInverseAffine) {
   EXPECT_EQ(out.data, data);
   EXPECT_THROW(crop.warp(cv::Mat(), out), std::invalid_argument);
 }
-
-int main(int argc, char** argv) {
-  ::testing::InitGoogleTest(&argc, argv);
-  return RUN_ALL_TESTS();
-}

@@ -131,8 +131,3 @@ TEST(EpipolarField, AcceptsDoubleRaysAndRejectsBadInput) {
   bad.at<float>(0, 1) = NAN;
   EXPECT_THROW(epipolarField(bad, ca, a, cb), std::invalid_argument);
 }
-
-int main(int argc, char** argv) {
-  ::testing::InitGoogleTest(&argc, argv);
-  return RUN_ALL_TESTS();
-}

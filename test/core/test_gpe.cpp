@@ -174,8 +174,3 @@ TEST(Gpe, RejectsDegenerateInput) {
                std::invalid_argument);
   EXPECT_THROW(cropRays(a, crop, 7, Eigen::Matrix3d::Identity(), rays), std::invalid_argument);
 }
-
-int main(int argc, char** argv) {
-  ::testing::InitGoogleTest(&argc, argv);
-  return RUN_ALL_TESTS();
-}

@@ -138,8 +138,3 @@ TEST(HeatmapDecoding, RejectsBadArguments) {
   EXPECT_THROW(decodeHeatmaps(hm.data.data(), kChannels, kSize, kSize, kCrop, {0, -1}),
                std::invalid_argument);
 }
-
-int main(int argc, char** argv) {
-  ::testing::InitGoogleTest(&argc, argv);
-  return RUN_ALL_TESTS();
-}

@@ -479,8 +479,3 @@ TEST(PoseFile, RoundTripsAndEvaluatesMpjpeAndJdr) {
     EXPECT_NE(std::string(e.what()).find("bad.json: frame 4"), std::string::npos) << e.what();
   }
 }
-
-int main(int argc, char** argv) {
-  ::testing::InitGoogleTest(&argc, argv);
-  return RUN_ALL_TESTS();
-}

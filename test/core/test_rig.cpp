@@ -250,8 +250,3 @@ TEST(Rig, CalibrationFileErrorsNameTheFile) {
       rigErrorOf([&] { loadCalibrationYaml(kFixtures + "calib/none.yaml"); }).find("cannot open"),
       std::string::npos);
 }
-
-int main(int argc, char** argv) {
-  ::testing::InitGoogleTest(&argc, argv);
-  return RUN_ALL_TESTS();
-}

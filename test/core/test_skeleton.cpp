@@ -68,8 +68,3 @@ TEST(Skeleton, Rep155FrameNames) {
   EXPECT_EQ(jointFrameName(17, "x"), "joint17_x");
   EXPECT_EQ(jointFrameName(-1, "x"), "joint-1_x");
 }
-
-int main(int argc, char** argv) {
-  ::testing::InitGoogleTest(&argc, argv);
-  return RUN_ALL_TESTS();
-}

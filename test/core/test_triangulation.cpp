@@ -290,8 +290,3 @@ TEST(Triangulation, PointBehindTheCamerasIsInvalid) {
   EXPECT_FALSE(ghost.valid);
   EXPECT_EQ(ghost.num_views, 2);
 }
-
-int main(int argc, char** argv) {
-  ::testing::InitGoogleTest(&argc, argv);
-  return RUN_ALL_TESTS();
-}
