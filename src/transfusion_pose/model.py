@@ -371,9 +371,9 @@ def count_flops(config):
     n_seq = 1 if config.fusion else views
     per_layer = views * tokens * (4 * d * d + 2 * d * config.ffn)   # qkv, out, FFN
     per_layer += n_seq * 2 * seq * seq * d                             # QK^T and AV
-    macs_views = d * d * 16 * h * h  # ConvTranspose 4x4: 16 taps per input pixel
-    macs_views += d * config.channels * (2 * h) ** 2
-    macs = macs * views + config.layers * per_layer + macs_views * views
+    head_macs = d * d * 16 * h * h  # ConvTranspose 4x4: 16 taps per input pixel
+    head_macs += d * config.channels * (2 * h) ** 2
+    macs = macs * views + config.layers * per_layer + head_macs * views
     if config.gpe == "geometry":
         macs += views * tokens * 3 * d
     return 2 * macs
