@@ -11,37 +11,18 @@ H36M's distortion (k0, k1, k2, p0, p1) equals OpenCV plumb_bob with
 """
 import argparse
 import json
-import math
 import os
 import sys
 
 import numpy as np
 from tqdm import tqdm
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
+from transfusion_pose.camera_model import matrix_to_quaternion  # noqa: E402
+
 # The official fusion pairs (reference §3.3): cam1 with cam3, cam2 with cam4.
 OFFICIAL_PAIRS = [["cam1", "cam3"], ["cam2", "cam4"]]
 CAMERA_KEYS = ["cam1", "cam2", "cam3", "cam4"]
-
-
-def matrix_to_quaternion(R):
-    """Unit quaternion [x, y, z, w] (w >= 0) of a rotation matrix, Shepperd's stable branch."""
-    R = np.asarray(R, dtype=np.float64)
-    trace = np.trace(R)
-    if trace > 0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s]
-    q = np.asarray(q)
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
 
 
 def _num(value):
