@@ -1,5 +1,5 @@
-// The square person crop of the official pipeline: side = scale[0]*200 px around a centre, mapped to a
-// size x size network input by the official affine (only scale[0] is used).
+// The square person crop of the official pipeline: side = scale[0]*200 px around a centre, mapped
+// to a size x size network input by the official affine (only scale[0] is used).
 #pragma once
 
 #include <Eigen/Core>

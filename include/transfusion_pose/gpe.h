@@ -13,20 +13,22 @@
 namespace transfusion_pose {
 
 // world: the official frame (ties a model to one rig's world frame). pair: pair-canonical frame
-// (x along the baseline C_a->C_b, z the mean optical axis orthogonalised to x, y = z x x) so a model
-// does not depend on where a rig's world frame is. none: rays unused by the model.
+// (x along the baseline C_a->C_b, z the mean optical axis orthogonalised to x, y = z x x) so a
+// model does not depend on where a rig's world frame is. none: rays unused by the model.
 enum class GpeFrame { kWorld, kPair, kNone };
 GpeFrame parseGpeFrame(const std::string& name);  // throws std::invalid_argument
 std::string toString(GpeFrame frame);
 
-// Crop pixels stride*j + stride/2 - 0.5 of the (size/stride)^2 tokens, x fastest (row-major tokens).
+// Crop pixels stride*j + stride/2 - 0.5 of the (size/stride)^2 tokens, x fastest (row-major
+// tokens).
 std::vector<Eigen::Vector2d> tokenGrid(int size, int stride);
 
 // Rotation world -> pair frame. Throws std::invalid_argument for coincident camera centres.
 Eigen::Matrix3d pairFrame(const CameraModel& a, const CameraModel& b);
 
-// Unit rays (pinhole K only, no distortion, as the official code) of every token of the crop, rotated
-// by world_to_frame (identity for the world frame). out: L x 3 CV_32FC1, reallocated only when needed.
+// Unit rays (pinhole K only, no distortion, as the official code) of every token of the crop,
+// rotated by world_to_frame (identity for the world frame). out: L x 3 CV_32FC1, reallocated only
+// when needed.
 void cropRays(const CameraModel& camera, const Crop& crop, int stride,
               const Eigen::Matrix3d& world_to_frame, cv::Mat& out);
 

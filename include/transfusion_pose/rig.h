@@ -28,7 +28,7 @@ struct Rig {
   std::string world_frame = "world";
   std::vector<RigCamera> cameras;
   std::vector<std::pair<std::string, std::string>> pairs;
-  int index(const std::string& camera_name) const;  // -1 when absent
+  int index(const std::string& camera_name) const;                // -1 when absent
   const RigCamera& camera(const std::string& camera_name) const;  // throws RigError
 };
 

@@ -12,7 +12,8 @@ namespace transfusion_pose {
 constexpr int kNumJoints = 17;       // H36M "actual" joints, output order everywhere
 constexpr int kNumUnionJoints = 20;  // heatmap channels of the official model
 
-// root, rhip, rkne, rank, lhip, lkne, lank, belly, neck, nose, head, lsho, lelb, lwri, rsho, relb, rwri
+// root, rhip, rkne, rank, lhip, lkne, lank, belly, neck, nose, head, lsho, lelb, lwri, rsho, relb,
+// rwri
 const std::array<std::string, kNumJoints>& jointNames();
 // Union channel of each H36M joint: {0,1,2,3,4,5,6,7,9,11,12,14,15,16,17,18,19}.
 const std::array<int, kNumJoints>& unionToH36m();

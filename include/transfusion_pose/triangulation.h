@@ -13,7 +13,8 @@ namespace transfusion_pose {
 
 struct TriangulationOptions {
   enum class ViewRule {
-    kOfficial,  // views with conf > 0.85, threshold stepping down 0.05 until >= 2 views; equal weights
+    kOfficial,  // views with conf > 0.85, threshold stepping down 0.05 until >= 2 views; equal
+                // weights
     kWeighted   // every view with conf >= min_confidence, rows weighted by confidence
   };
   ViewRule rule = ViewRule::kWeighted;
@@ -33,7 +34,7 @@ struct View2D {
 
 struct TriangulatedJoint {
   Eigen::Vector3d position = Eigen::Vector3d::Zero();  // world, metres
-  float confidence = 0.f;          // mean confidence of the views used
+  float confidence = 0.f;                              // mean confidence of the views used
   int num_views = 0;
   double reprojection_error = 0.0;  // mean over the views used, pixels
   std::vector<int> views;           // indices (into the cameras/views) of the views used
@@ -57,7 +58,8 @@ TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& camera
                                    const std::vector<Joint2D>& observations,
                                    const TriangulationOptions& options);
 
-// All joints. Throws std::invalid_argument for fewer than 2 views, null cameras or wrong joint counts.
+// All joints. Throws std::invalid_argument for fewer than 2 views, null cameras or wrong joint
+// counts.
 Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& views,
                                        const TriangulationOptions& options);
 

@@ -1,9 +1,8 @@
 // LibTorch runner of the exported TransFusion model (see network.h).
 #include "transfusion_pose/network.h"
 
-#include <malloc.h>
-
 #include <ATen/Parallel.h>
+#include <malloc.h>
 #include <torch/script.h>
 
 #include <algorithm>
@@ -23,7 +22,8 @@ constexpr int kSupportedFormatVersion = 1;
 constexpr const char* kMetadataFile = "metadata.json";
 
 double msSince(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
+      .count();
 }
 
 std::string firstLine(const std::string& text) {
@@ -113,7 +113,8 @@ NetworkMetadata parseNetworkMetadata(const std::string& json, const std::string&
   if (m.channels <= 0) metadataError(source, "channels", "must be positive");
 
   const auto& mapping = requireKey(root, "union_to_h36m", source);
-  if (!mapping.is_array() || mapping.empty()) metadataError(source, "union_to_h36m", "expected a list");
+  if (!mapping.is_array() || mapping.empty())
+    metadataError(source, "union_to_h36m", "expected a list");
   for (const auto& c : mapping) {
     if (!c.is_number_integer() || c.get<int>() < 0 || c.get<int>() >= m.channels) {
       metadataError(source, "union_to_h36m",
@@ -128,9 +129,9 @@ NetworkMetadata parseNetworkMetadata(const std::string& json, const std::string&
     m.joint_names.push_back(n.get<std::string>());
   }
   if (m.joint_names.size() != m.union_to_h36m.size()) {
-    metadataError(source, "joint_names", "has " + std::to_string(m.joint_names.size()) +
-                                             " names for " + std::to_string(m.union_to_h36m.size()) +
-                                             " union_to_h36m entries");
+    metadataError(source, "joint_names",
+                  "has " + std::to_string(m.joint_names.size()) + " names for " +
+                      std::to_string(m.union_to_h36m.size()) + " union_to_h36m entries");
   }
   m.color_order = requireString(root, "color_order", source);
   if (m.color_order != "BGR") {
@@ -199,12 +200,13 @@ Network::Network(const std::string& model_path, const Options& options)
   try {
     d.module = torch::jit::load(model_path, torch::kCPU, extra);
   } catch (const std::exception& e) {
-    throw std::runtime_error(model_path + ": not a loadable TorchScript archive (corrupt?): " +
-                             firstLine(e.what()));
+    throw std::runtime_error(
+        model_path + ": not a loadable TorchScript archive (corrupt?): " + firstLine(e.what()));
   }
   if (extra[kMetadataFile].empty()) {
-    throw std::runtime_error(model_path + ": archive has no metadata.json "
-                                          "(export it with scripts/export_model.py)");
+    throw std::runtime_error(model_path +
+                             ": archive has no metadata.json "
+                             "(export it with scripts/export_model.py)");
   }
   d.metadata = parseNetworkMetadata(extra[kMetadataFile], model_path);
   const NetworkMetadata& m = d.metadata;
@@ -218,7 +220,8 @@ Network::Network(const std::string& model_path, const Options& options)
     try {
       d.module = torch::jit::optimize_for_inference(d.module);
     } catch (const std::exception& e) {
-      throw std::runtime_error(model_path + ": optimize_for_inference failed: " + firstLine(e.what()));
+      throw std::runtime_error(model_path +
+                               ": optimize_for_inference failed: " + firstLine(e.what()));
     }
   }
   d.images = torch::zeros({2, 3, m.image_size, m.image_size}, torch::kFloat32);
@@ -255,16 +258,16 @@ void Network::run(const std::array<cv::Mat, 2>& crops, const std::array<cv::Mat,
   for (int v = 0; v < 2; ++v) {
     const cv::Mat& crop = crops[v];
     if (crop.type() != CV_8UC3 || crop.rows != size || crop.cols != size) {
-      throw std::invalid_argument("Network::run: crops[" + std::to_string(v) + "] must be CV_8UC3 " +
-                                  std::to_string(size) + "x" + std::to_string(size) + ", got type " +
-                                  std::to_string(crop.type()) + " " + std::to_string(crop.cols) +
-                                  "x" + std::to_string(crop.rows));
+      throw std::invalid_argument(
+          "Network::run: crops[" + std::to_string(v) + "] must be CV_8UC3 " + std::to_string(size) +
+          "x" + std::to_string(size) + ", got type " + std::to_string(crop.type()) + " " +
+          std::to_string(crop.cols) + "x" + std::to_string(crop.rows));
     }
     if (rays[v].type() != CV_32FC1 || rays[v].rows != tokens || rays[v].cols != 3) {
-      throw std::invalid_argument("Network::run: rays[" + std::to_string(v) + "] must be CV_32FC1 " +
-                                  std::to_string(tokens) + "x3, got type " +
-                                  std::to_string(rays[v].type()) + " " +
-                                  std::to_string(rays[v].rows) + "x" + std::to_string(rays[v].cols));
+      throw std::invalid_argument(
+          "Network::run: rays[" + std::to_string(v) + "] must be CV_32FC1 " +
+          std::to_string(tokens) + "x3, got type " + std::to_string(rays[v].type()) + " " +
+          std::to_string(rays[v].rows) + "x" + std::to_string(rays[v].cols));
     }
   }
 
@@ -288,7 +291,8 @@ void Network::run(const std::array<cv::Mat, 2>& crops, const std::array<cv::Mat,
       }
     }
     float* ray_out = d.rays.data_ptr<float>() + static_cast<size_t>(v) * tokens * 3;
-    for (int t = 0; t < tokens; ++t) std::memcpy(ray_out + 3 * t, rays[v].ptr<float>(t), 3 * sizeof(float));
+    for (int t = 0; t < tokens; ++t)
+      std::memcpy(ray_out + 3 * t, rays[v].ptr<float>(t), 3 * sizeof(float));
   }
   d.times.normalise_ms = msSince(t0);
 

@@ -4,13 +4,13 @@ namespace transfusion_pose {
 
 const std::array<std::string, kNumJoints>& jointNames() {
   static const std::array<std::string, kNumJoints> names = {
-      "root", "rhip", "rkne",  "rank", "lhip", "lkne", "lank", "belly", "neck",
+      "root", "rhip", "rkne", "rank", "lhip", "lkne", "lank", "belly", "neck",
       "nose", "head", "lsho", "lelb", "lwri", "rsho", "relb", "rwri"};
   return names;
 }
 
 const std::array<int, kNumJoints>& unionToH36m() {
-  static const std::array<int, kNumJoints> map = {0, 1, 2, 3, 4, 5, 6, 7, 9,
+  static const std::array<int, kNumJoints> map = {0,  1,  2,  3,  4,  5,  6,  7, 9,
                                                   11, 12, 14, 15, 16, 17, 18, 19};
   return map;
 }
@@ -18,9 +18,9 @@ const std::array<int, kNumJoints>& unionToH36m() {
 const std::vector<std::pair<int, int>>& limbs() {
   // Children lists of the official body.py, flattened to (parent, child).
   static const std::vector<std::pair<int, int>> edges = [] {
-    const std::vector<std::vector<int>> children = {{1, 4, 7}, {2},  {3},      {}, {5},  {6},
-                                                    {},        {8},  {9, 11, 14}, {10}, {}, {12},
-                                                    {13},      {},   {15},     {16}, {}};
+    const std::vector<std::vector<int>> children = {{1, 4, 7}, {2}, {3},         {},   {5}, {6},
+                                                    {},        {8}, {9, 11, 14}, {10}, {},  {12},
+                                                    {13},      {},  {15},        {16}, {}};
     std::vector<std::pair<int, int>> out;
     for (int parent = 0; parent < static_cast<int>(children.size()); ++parent)
       for (int child : children[parent]) out.emplace_back(parent, child);
@@ -41,9 +41,9 @@ std::string bodyFrameName(const std::string& body_id) { return "body_" + body_id
 std::string jointFrameName(int joint, const std::string& body_id) {
   // REP-155 link names where one exists; the root is the body frame itself.
   static const std::array<const char*, kNumJoints> rep155 = {
-      "body",    "r_hip",   "r_knee",     "r_ankle",  "l_hip",   "l_knee",
-      "l_ankle", "torso",   "neck",       "nose",     "head",    "l_shoulder",
-      "l_elbow", "l_wrist", "r_shoulder", "r_elbow",  "r_wrist"};
+      "body",    "r_hip",   "r_knee",     "r_ankle", "l_hip",  "l_knee",
+      "l_ankle", "torso",   "neck",       "nose",    "head",   "l_shoulder",
+      "l_elbow", "l_wrist", "r_shoulder", "r_elbow", "r_wrist"};
   if (joint < 0 || joint >= kNumJoints) return "joint" + std::to_string(joint) + "_" + body_id;
   return std::string(rep155[joint]) + "_" + body_id;
 }

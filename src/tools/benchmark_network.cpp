@@ -1,7 +1,8 @@
 // benchmark_network: per-stage timing of one two-view TransFusion inference in C++ (crop,
 // normalise, rays, inference, decode), against PyTorch eager on the same weights and inputs.
 //
-//   benchmark_network --model M.pt [--runs 10] [--threads 2] [--warmup 3] [--python /usr/bin/python3]
+//   benchmark_network --model M.pt [--runs 10] [--threads 2] [--warmup 3] [--python
+//   /usr/bin/python3]
 //                     [--no-optimize] [--skip-eager] [--keep-inputs]
 //
 // The eager baseline is `python3 -m transfusion_pose.benchmark_eager` in a child process with the
@@ -166,7 +167,8 @@ SyntheticView makeView(int index, int size) {
   return v;
 }
 
-// GPE rays (world frame): token centres stride*j + stride/2 - 0.5 -> original pixels -> K^-1 -> R^T.
+// GPE rays (world frame): token centres stride*j + stride/2 - 0.5 -> original pixels -> K^-1 ->
+// R^T.
 void computeRays(const SyntheticView& v, int size, int stride, cv::Mat& out) {
   const int n = size / stride;
   out.create(n * n, 3, CV_32FC1);
@@ -175,8 +177,9 @@ void computeRays(const SyntheticView& v, int size, int stride, cv::Mat& out) {
   for (int r = 0; r < n; ++r) {
     for (int c = 0; c < n; ++c) {
       const double gx = stride * c + stride / 2.0 - 0.5, gy = stride * r + stride / 2.0 - 0.5;
-      const cv::Vec3d uv(v.crop_inverse(0, 0) * gx + v.crop_inverse(0, 1) * gy + v.crop_inverse(0, 2),
-                         v.crop_inverse(1, 0) * gx + v.crop_inverse(1, 1) * gy + v.crop_inverse(1, 2), 1.0);
+      const cv::Vec3d uv(
+          v.crop_inverse(0, 0) * gx + v.crop_inverse(0, 1) * gy + v.crop_inverse(0, 2),
+          v.crop_inverse(1, 0) * gx + v.crop_inverse(1, 1) * gy + v.crop_inverse(1, 2), 1.0);
       cv::Vec3d d = Rt * (Kinv * uv);
       d /= cv::norm(d);
       float* row = out.ptr<float>(r * n + c);
@@ -211,7 +214,8 @@ void decode(const std::vector<float>& hm, const NetworkMetadata& m, const cv::Ma
 bool writeFloats(const fs::path& path, const std::array<cv::Mat, 2>& rays) {
   std::ofstream out(path, std::ios::binary);
   for (const cv::Mat& r : rays) {
-    out.write(reinterpret_cast<const char*>(r.ptr<float>()), static_cast<std::streamsize>(r.total() * sizeof(float)));
+    out.write(reinterpret_cast<const char*>(r.ptr<float>()),
+              static_cast<std::streamsize>(r.total() * sizeof(float)));
   }
   return static_cast<bool>(out);
 }
@@ -223,7 +227,8 @@ std::vector<float> readFloats(const fs::path& path) {
   in.seekg(0, std::ios::end);
   data.resize(static_cast<size_t>(in.tellg()) / sizeof(float));
   in.seekg(0);
-  in.read(reinterpret_cast<char*>(data.data()), static_cast<std::streamsize>(data.size() * sizeof(float)));
+  in.read(reinterpret_cast<char*>(data.data()),
+          static_cast<std::streamsize>(data.size() * sizeof(float)));
   return data;
 }
 
@@ -305,7 +310,8 @@ int main(int argc, char** argv) {
     return 1;
   }
   const fs::path dir(tmpl);
-  for (int v = 0; v < 2; ++v) cv::imwrite((dir / ("crop" + std::to_string(v) + ".png")).string(), crops[v]);
+  for (int v = 0; v < 2; ++v)
+    cv::imwrite((dir / ("crop" + std::to_string(v) + ".png")).string(), crops[v]);
   if (!writeFloats(dir / "rays.bin", rays)) {
     std::cerr << "benchmark_network: cannot write inputs into " << dir << "\n";
     return 1;
@@ -317,12 +323,12 @@ int main(int argc, char** argv) {
     pythonpath = "PYTHONPATH='" + src_dir.string() + (old ? std::string(":") + old : "") + "' ";
   }
   const fs::path report = dir / "eager.json";
-  const std::string cmd = pythonpath +
-                          "MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=4294967295 '" + args.python +
-                          "' -m transfusion_pose.benchmark_eager --model '" + args.model +
-                          "' --inputs '" + dir.string() + "' --threads " + std::to_string(args.threads) +
-                          " --runs " + std::to_string(args.runs) + " --warmup " + std::to_string(args.warmup) +
-                          " --report '" + report.string() + "'";
+  const std::string cmd = pythonpath + "MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=4294967295 '" +
+                          args.python + "' -m transfusion_pose.benchmark_eager --model '" +
+                          args.model + "' --inputs '" + dir.string() + "' --threads " +
+                          std::to_string(args.threads) + " --runs " + std::to_string(args.runs) +
+                          " --warmup " + std::to_string(args.warmup) + " --report '" +
+                          report.string() + "'";
   std::fflush(stdout);
   const int rc = std::system(cmd.c_str());
   nlohmann::json eager;
@@ -335,8 +341,8 @@ int main(int argc, char** argv) {
   const std::vector<float> eager_hm = readFloats(dir / "eager_heatmaps.bin");
   const size_t per_view = heatmaps[0].size();
   if (eager_hm.size() != 2 * per_view) {
-    std::cerr << "benchmark_network: eager heatmaps have " << eager_hm.size() << " floats, expected "
-              << 2 * per_view << "\n";
+    std::cerr << "benchmark_network: eager heatmaps have " << eager_hm.size()
+              << " floats, expected " << 2 * per_view << "\n";
     return 1;
   }
   double max_diff = 0, max_abs = 0;
@@ -364,9 +370,10 @@ int main(int argc, char** argv) {
   std::printf("Compute: %.2f GFLOP per pair -> C++ %.1f GFLOP/s, eager %.1f GFLOP/s\n", flops / 1e9,
               flops / (inf.median * 1e-3) / 1e9, flops / (eager_med * 1e-3) / 1e9);
   std::printf("Speed-up (eager / C++ inference, medians): %.2fx\n", eager_med / inf.median);
-  std::printf("Parity: max abs diff %.3g (heatmap |max| %.3g), argmax %s (%d of %d channels differ)\n",
-              max_diff, max_abs, argmax_changed == 0 ? "unchanged" : "CHANGED", argmax_changed,
-              2 * m.channels);
+  std::printf(
+      "Parity: max abs diff %.3g (heatmap |max| %.3g), argmax %s (%d of %d channels differ)\n",
+      max_diff, max_abs, argmax_changed == 0 ? "unchanged" : "CHANGED", argmax_changed,
+      2 * m.channels);
   if (!args.keep_inputs) {
     std::error_code ec;
     fs::remove_all(dir, ec);

@@ -1,20 +1,20 @@
 // Parity of the C++ runner with PyTorch eager on a seeded small model, plus load errors.
 // The fixture (export + inputs + eager heatmaps) is generated at test time by
 // `python3 -m transfusion_pose.benchmark_eager --write-fixture`.
-#include "transfusion_pose/network.h"
-
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
-#include <unistd.h>
 #include <fstream>
 #include <iostream>
 #include <opencv2/imgcodecs.hpp>
 #include <string>
 #include <vector>
+
+#include "transfusion_pose/network.h"
 
 namespace fs = std::filesystem;
 using transfusion_pose::Network;
@@ -32,7 +32,8 @@ std::vector<float> readFloats(const fs::path& path) {
   in.seekg(0, std::ios::end);
   data.resize(static_cast<size_t>(in.tellg()) / sizeof(float));
   in.seekg(0);
-  in.read(reinterpret_cast<char*>(data.data()), static_cast<std::streamsize>(data.size() * sizeof(float)));
+  in.read(reinterpret_cast<char*>(data.data()),
+          static_cast<std::streamsize>(data.size() * sizeof(float)));
   return data;
 }
 
@@ -60,11 +61,12 @@ class NetworkParity : public ::testing::Test {
       const fs::path dir = dir_ / graph;
       fs::create_directories(dir);
       const std::string cmd = std::string("cd '") + dir.string() + "' && PYTHONPATH='" +
-                              TRANSFUSION_POSE_SOURCE_DIR + "/src' MALLOC_MMAP_MAX_=0 "
+                              TRANSFUSION_POSE_SOURCE_DIR +
+                              "/src' MALLOC_MMAP_MAX_=0 "
                               "MALLOC_TRIM_THRESHOLD_=4294967295 /usr/bin/python3 -m "
-                              "transfusion_pose.benchmark_eager --write-fixture '" + dir.string() +
-                              "' --graph " + graph + " --image-size " + std::to_string(kImageSize) +
-                              " --seed 3 > fixture.log 2>&1";
+                              "transfusion_pose.benchmark_eager --write-fixture '" +
+                              dir.string() + "' --graph " + graph + " --image-size " +
+                              std::to_string(kImageSize) + " --seed 3 > fixture.log 2>&1";
       if (std::system(cmd.c_str()) != 0) fixture_rc_ = 1;
     }
   }
@@ -96,7 +98,8 @@ class NetworkParity : public ::testing::Test {
     const std::vector<float> ray_data = readFloats(dir / "rays.bin");
     ASSERT_EQ(ray_data.size(), 2u * 64 * 3);
     for (int v = 0; v < 2; ++v) {
-      crops[v] = cv::imread((dir / ("crop" + std::to_string(v) + ".png")).string(), cv::IMREAD_COLOR);
+      crops[v] =
+          cv::imread((dir / ("crop" + std::to_string(v) + ".png")).string(), cv::IMREAD_COLOR);
       ASSERT_FALSE(crops[v].empty());
       rays[v] = cv::Mat(64, 3, CV_32FC1, const_cast<float*>(ray_data.data()) + v * 64 * 3).clone();
     }
@@ -111,12 +114,14 @@ class NetworkParity : public ::testing::Test {
       for (int v = 0; v < 2; ++v) {
         ASSERT_EQ(heatmaps[v].size(), per_view);
         for (size_t i = 0; i < per_view; ++i) {
-          max_diff = std::max(max_diff, std::fabs(double(heatmaps[v][i]) - eager[v * per_view + i]));
+          max_diff =
+              std::max(max_diff, std::fabs(double(heatmaps[v][i]) - eager[v * per_view + i]));
           max_abs = std::max(max_abs, std::fabs(double(eager[v * per_view + i])));
         }
         for (int c = 0; c < 20; ++c) {
           const size_t off = c * 256u;
-          EXPECT_EQ(argmaxOf(heatmaps[v].data() + off, 256), argmaxOf(eager.data() + v * per_view + off, 256))
+          EXPECT_EQ(argmaxOf(heatmaps[v].data() + off, 256),
+                    argmaxOf(eager.data() + v * per_view + off, 256))
               << "view " << v << " channel " << c;
         }
       }
