@@ -5,14 +5,13 @@ Accepts a plain state_dict, {'state_dict': ...} and 'module.'-prefixed keys; loa
 exits non-zero, listing every missing/unexpected/mis-shaped key, when the file does not fit.
 """
 import argparse
-import json
 import os
 import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 
 from transfusion_pose.export import (EXPORT_GRAPHS, GPE_FRAMES, CheckpointError,  # noqa: E402
-                                     convert_checkpoint)
+                                     convert_checkpoint, parse_provenance)
 
 
 def main(argv=None):
@@ -27,15 +26,10 @@ def main(argv=None):
     parser.add_argument("--heads", type=int, default=8, help="attention heads (official 8)")
     parser.add_argument("--graph", choices=sorted(EXPORT_GRAPHS), default="fast",
                         help="traced graph: fast (oneDNN rewrites, default) or reference (model forward)")
-    parser.add_argument("--provenance", default="{}",
+    parser.add_argument("--provenance", type=parse_provenance, default="{}",
                         help="JSON object stored as metadata provenance (training data, steps, ...)")
     args = parser.parse_args(argv)
-    try:
-        provenance = json.loads(args.provenance)
-        if not isinstance(provenance, dict):
-            raise ValueError
-    except ValueError:
-        parser.error(f"--provenance: expected a JSON object, got {args.provenance!r}")
+    provenance = args.provenance
     try:
         metadata = convert_checkpoint(args.checkpoint, args.out, image_size=args.image_size,
                                       gpe_frame=args.gpe_frame, fusion=not args.no_fusion,

@@ -5,7 +5,6 @@ Random weights are for benchmarks and parity tests only; use convert_checkpoint.
 checkpoints. --weights accepts any state_dict file that fits the chosen configuration.
 """
 import argparse
-import json
 import os
 import sys
 
@@ -13,7 +12,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 from transfusion_pose.export import (EXPORT_GRAPHS, GPE_FRAMES, CheckpointError,  # noqa: E402
                                      export_torchscript,
-                                     model_from_state_dict, read_checkpoint_state_dict)
+                                     model_from_state_dict, parse_provenance,
+                                     read_checkpoint_state_dict)
 from transfusion_pose.model import (ATTENTION_MODES, GPE_MODES, TransFusion,  # noqa: E402
                                     TransFusionConfig, randomize_weights)
 
@@ -33,14 +33,10 @@ def main(argv=None):
                         help="traced graph: fast (oneDNN rewrites, default) or reference (model forward)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random weights")
     parser.add_argument("--weights", default=None, help="state_dict / checkpoint to load instead")
-    parser.add_argument("--provenance", default="{}", help="JSON object stored in the metadata")
+    parser.add_argument("--provenance", type=parse_provenance, default="{}",
+                        help="JSON object stored in the metadata")
     args = parser.parse_args(argv)
-    try:
-        provenance = json.loads(args.provenance)
-        if not isinstance(provenance, dict):
-            raise ValueError
-    except ValueError:
-        parser.error(f"--provenance: expected a JSON object, got {args.provenance!r}")
+    provenance = args.provenance
     gpe_frame = args.gpe_frame or ("world" if args.gpe == "geometry" else "none")
     try:
         config = TransFusionConfig(image_size=args.image_size, channels=args.channels, gpe=args.gpe,

@@ -150,6 +150,18 @@ def default_union_to_h36m(channels):
                      f"(defaults exist for {len(skeleton.UNION_JOINTS)} and {len(skeleton.JOINTS)})")
 
 
+def parse_provenance(text):
+    """argparse type of the CLIs' --provenance: a JSON object (free training/source facts)."""
+    import argparse
+    try:
+        provenance = json.loads(text)
+    except ValueError:
+        provenance = None
+    if not isinstance(provenance, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    return provenance
+
+
 def build_metadata(config, gpe_frame, provenance=None, union_to_h36m=None, graph="fast"):
     if gpe_frame not in GPE_FRAMES:
         raise ValueError(f"gpe_frame: expected one of {GPE_FRAMES}, got {gpe_frame!r}")
