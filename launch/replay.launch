@@ -12,6 +12,8 @@
   <arg name="bond" default=""/>
   <arg name="publish_rig_tf" default="true"/>
   <arg name="threads" default="2"/>
+  <!-- crop from the /<camera>/roi person boxes of a bag written with make_test_bag.py roi -->
+  <arg name="use_roi" default="false"/>
   <arg name="max_wait" default="0.15"/>
   <arg name="camera_timeout" default="1.0"/>
   <arg name="sync_check_period" default="15.0"/>
@@ -30,6 +32,7 @@
     <arg name="bond" value="$(arg bond)"/>
     <arg name="publish_rig_tf" value="$(arg publish_rig_tf)"/>
     <arg name="threads" value="$(arg threads)"/>
+    <arg name="use_roi" value="$(arg use_roi)"/>
     <arg name="max_wait" value="$(arg max_wait)"/>
     <arg name="camera_timeout" value="$(arg camera_timeout)"/>
     <arg name="sync_check_period" value="$(arg sync_check_period)"/>

@@ -3,7 +3,10 @@
 on its image_topic and CameraInfo on its camera_info_topic (same stamp for all cameras of a
 frame), the rig as static TF on /tf_static (world -> each optical frame, latched, at the start)
 and the ground truth on /ground_truth/skeleton (transfusion_pose/Skeleton3D; geometry_msgs/
-PoseArray if that message is not built). Stamps start at 1000 s. No ROS master is needed."""
+PoseArray if that message is not built). With --roi also a person box per camera on
+/<camera>/roi (sensor_msgs/RegionOfInterest), as a perfect person detector would give: the
+reference root box of the true root, clipped to the image. Stamps start at 1000 s. No ROS master
+is needed."""
 import argparse
 import os
 import sys
@@ -19,12 +22,13 @@ import numpy as np  # noqa: E402
 import rosbag  # noqa: E402
 import rospy  # noqa: E402
 from geometry_msgs.msg import Point, Pose, PoseArray, TransformStamped  # noqa: E402
-from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
+from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 from tf2_msgs.msg import TFMessage  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import transfusion_pose  # noqa: E402
+from transfusion_pose.crop import Crop  # noqa: E402
 from transfusion_pose.rig import Rig, RigCamera, load_rig  # noqa: E402
 from transfusion_pose.skeleton import JOINTS, UNION_TO_H36M  # noqa: E402
 from transfusion_pose.synth.pose import MOTIONS  # noqa: E402
@@ -81,6 +85,23 @@ def image_message(img, header):
                  is_bigendian=0, step=img.shape[1] * 3, data=img.tobytes())
 
 
+def roi_message(cam, root):
+    """The reference square root box (what --crop gt uses offline) clipped to the image; the
+    pair nodelet's ~roi_scale 1 turns it back into the same square when it is inside."""
+    try:
+        crop = Crop.from_root(cam.model, root, 64)
+    except ValueError:
+        return RegionOfInterest()  # root behind the camera: no person in this view
+    half = crop.side / 2
+    x0, y0 = max(0.0, crop.center[0] - half), max(0.0, crop.center[1] - half)
+    x1 = min(float(cam.model.width), crop.center[0] + half)
+    y1 = min(float(cam.model.height), crop.center[1] + half)
+    if x1 <= x0 or y1 <= y0:
+        return RegionOfInterest()  # all zero: "no person in this view"
+    return RegionOfInterest(x_offset=int(round(x0)), y_offset=int(round(y0)),
+                            width=int(round(x1 - x0)), height=int(round(y1 - y0)))
+
+
 def static_tf(rig, stamp):
     msg = TFMessage()
     for cam in rig.cameras:
@@ -121,6 +142,8 @@ def main():
     ap.add_argument("--width", type=int, help="resize every camera to this width (pixels)")
     ap.add_argument("--motion", choices=MOTIONS, default="walk")
     ap.add_argument("--occluders", action="store_true", help="put 1-4 occluders in the scene")
+    ap.add_argument("--roi", action="store_true",
+                    help="also write each camera's true person box on /<camera>/roi")
     ap.add_argument("--drop-camera", metavar="NAME", help="leave this camera's topics out ...")
     ap.add_argument("--drop-from", type=int, default=0, help="... from this frame index ...")
     ap.add_argument("--drop-to", type=int, help="... to this one (inclusive; default: last)")
@@ -166,6 +189,9 @@ def main():
                 bag.write(cam.image_topic, image_message(frame["views"][cam.name]["image"],
                                                          header), stamp)
                 bag.write(cam.camera_info_topic, camera_info(cam, header), stamp)
+                if args.roi:
+                    bag.write(f"/{cam.name}/roi",
+                              roi_message(cam, frame["joints_3d_h36m"][0]), stamp)
             vis = np.array([frame["views"][c.name]["visible"][UNION_TO_H36M]
                             for c in rig.cameras])
             bag.write(GT_TOPIC, ground_truth(skeleton_cls, frame["joints_3d_h36m"],

@@ -27,6 +27,7 @@
 #include <vector>
 
 #include "transfusion_pose/network.h"
+#include "transfusion_pose/raw_floats.h"
 
 namespace fs = std::filesystem;
 using transfusion_pose::Network;
@@ -220,18 +221,6 @@ bool writeFloats(const fs::path& path, const std::array<cv::Mat, 2>& rays) {
   return static_cast<bool>(out);
 }
 
-std::vector<float> readFloats(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::vector<float> data;
-  if (!in) return data;
-  in.seekg(0, std::ios::end);
-  data.resize(static_cast<size_t>(in.tellg()) / sizeof(float));
-  in.seekg(0);
-  in.read(reinterpret_cast<char*>(data.data()),
-          static_cast<std::streamsize>(data.size() * sizeof(float)));
-  return data;
-}
-
 void printRow(const std::string& stage, const Summary& s) {
   std::printf("  %-16s median %9.3f ms   min %9.3f ms\n", stage.c_str(), s.median, s.min);
 }
@@ -338,7 +327,7 @@ int main(int argc, char** argv) {
     return 1;
   }
   report_in >> eager;
-  const std::vector<float> eager_hm = readFloats(dir / "eager_heatmaps.bin");
+  const std::vector<float> eager_hm = transfusion_pose::readRawFloats(dir / "eager_heatmaps.bin");
   const size_t per_view = heatmaps[0].size();
   if (eager_hm.size() != 2 * per_view) {
     std::cerr << "benchmark_network: eager heatmaps have " << eager_hm.size()

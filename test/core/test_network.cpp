@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "transfusion_pose/network.h"
+#include "transfusion_pose/raw_floats.h"
 
 namespace fs = std::filesystem;
 using transfusion_pose::Network;
@@ -24,18 +25,6 @@ using transfusion_pose::parseNetworkMetadata;
 namespace {
 
 constexpr int kImageSize = 64;
-
-std::vector<float> readFloats(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::vector<float> data;
-  if (!in) return data;
-  in.seekg(0, std::ios::end);
-  data.resize(static_cast<size_t>(in.tellg()) / sizeof(float));
-  in.seekg(0);
-  in.read(reinterpret_cast<char*>(data.data()),
-          static_cast<std::streamsize>(data.size() * sizeof(float)));
-  return data;
-}
 
 size_t argmaxOf(const float* begin, size_t n) {
   return static_cast<size_t>(std::max_element(begin, begin + n) - begin);  // first maximum
@@ -95,7 +84,7 @@ class NetworkParity : public ::testing::Test {
     EXPECT_NE(m.provenance_json.find("parity fixture"), std::string::npos);
 
     std::array<cv::Mat, 2> crops, rays;
-    const std::vector<float> ray_data = readFloats(dir / "rays.bin");
+    const std::vector<float> ray_data = transfusion_pose::readRawFloats(dir / "rays.bin");
     ASSERT_EQ(ray_data.size(), 2u * 64 * 3);
     for (int v = 0; v < 2; ++v) {
       crops[v] =
@@ -103,7 +92,7 @@ class NetworkParity : public ::testing::Test {
       ASSERT_FALSE(crops[v].empty());
       rays[v] = cv::Mat(64, 3, CV_32FC1, const_cast<float*>(ray_data.data()) + v * 64 * 3).clone();
     }
-    const std::vector<float> eager = readFloats(dir / "eager_heatmaps.bin");
+    const std::vector<float> eager = transfusion_pose::readRawFloats(dir / "eager_heatmaps.bin");
     const size_t per_view = 20u * 16 * 16;
     ASSERT_EQ(eager.size(), 2 * per_view);
 

@@ -2,7 +2,7 @@
 # Creates the data of the rostests in OUTDIR (scripts/test.sh passes build/test_data and exports
 # TRANSFUSION_POSE_TEST_DATA to it):
 #   rig.yaml      the H36M S9 rig scaled to 320 px wide (fast to render, same geometry)
-#   main.bag      30 frames at 5 Hz (full graph, MPJPE, loop tests)
+#   main.bag      30 frames at 5 Hz with true person ROIs (full graph, MPJPE, loop tests)
 #   dropout.bag   30 frames at 5 Hz, cam2's topics missing for frames 10..19
 #   fast.bag      60 frames at 30 Hz (overload test)
 #   model.pt      models/transfusion_pose.pt when it exists, else a seeded random 128 px export
@@ -63,7 +63,7 @@ bag() {
     --out "$OUT/$name.tmp" "$@"
   mv "$OUT/$name.tmp" "$OUT/$name"
 }
-bag main.bag --frames 30 --rate 5 --seed 1
+bag main.bag --frames 30 --rate 5 --seed 1 --roi
 bag dropout.bag --frames 30 --rate 5 --seed 2 --drop-camera cam2 --drop-from 10 --drop-to 19
 bag fast.bag --frames 60 --rate 30 --seed 3
 

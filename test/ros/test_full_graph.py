@@ -117,6 +117,8 @@ class FullGraph(unittest.TestCase):
             "latency_wall_s_max": max(latencies),
             "triangulation": tri,
             "pairs": pairs,
+            "mpjpe_mm": self.mpjpe_mm()[0],
+            "model": self.model_info,
         }
         path = rospy.get_param("~report", "")
         if path:
@@ -125,10 +127,9 @@ class FullGraph(unittest.TestCase):
         rospy.loginfo("full graph: %s", json.dumps(report, default=str))
         self.assertLess(max(latencies), 5.0)
 
-    def test_mpjpe_against_ground_truth(self):
-        bound = str(rospy.get_param("~mpjpe_bound_mm", "")).strip()
-        if self.model_info.get("random", True) or not bound:
-            self.skipTest("random test model or no ~mpjpe_bound_mm: accuracy not asserted")
+    def mpjpe_mm(self):
+        """(MPJPE in mm over the skeletons that have a ground-truth stamp, their count); joints
+        without views are left out, as in evaluate.py."""
         errors = []
         for _, msg in self.rec.skeletons:
             gt = self.rec.ground_truth.get(msg.header.stamp.to_nsec())
@@ -138,9 +139,22 @@ class FullGraph(unittest.TestCase):
                          for p, g, n in zip(msg.positions, gt.positions, msg.num_views) if n > 0]
             if per_joint:
                 errors.append(sum(per_joint) / len(per_joint))
-        self.assertTrue(errors, "no skeleton matched a ground-truth stamp")
-        mpjpe = sum(errors) / len(errors)
-        rospy.loginfo("MPJPE over %d skeletons: %.1f mm (bound %s)", len(errors), mpjpe, bound)
+        return (sum(errors) / len(errors) if errors else None), len(errors)
+
+    def test_crops_come_from_the_bag_rois(self):
+        pairs = self.rec.pair_diagnostics()
+        sources = {k: v for status in pairs.values() for k, v in status.items()
+                   if k.startswith("crop source")}
+        self.assertEqual(len(sources), 4, pairs)
+        self.assertEqual(set(sources.values()), {"roi"}, sources)
+
+    def test_mpjpe_against_ground_truth(self):
+        bound = str(rospy.get_param("~mpjpe_bound_mm", "")).strip()
+        if self.model_info.get("random", True) or not bound:
+            self.skipTest("random test model or no ~mpjpe_bound_mm: accuracy not asserted")
+        mpjpe, count = self.mpjpe_mm()
+        self.assertTrue(count, "no skeleton matched a ground-truth stamp")
+        rospy.loginfo("MPJPE over %d skeletons: %.1f mm (bound %s)", count, mpjpe, bound)
         self.assertLess(mpjpe, float(bound))
 
 

@@ -44,6 +44,16 @@ class TriangulationAccuracy(unittest.TestCase):
         info_pubs = {c.name: rospy.Publisher(c.camera_info_topic, CameraInfo, queue_size=10,
                                              latch=True) for c in cls.rig.cameras}
         cls.rec.wait_for_graph(keypoints=False)
+        # rospy connects publishers lazily: a frame sent before the nodelet's subscription to a
+        # camera is up would reach it with a view missing. Both the nodelet and the recorder
+        # subscribe to every topic published here.
+        pubs = list(kp_pubs.values()) + list(info_pubs.values())
+        deadline = time.time() + 30.0
+        while any(p.get_num_connections() < 2 for p in pubs) and time.time() < deadline:
+            time.sleep(0.1)
+        missing = [p.resolved_name for p in pubs if p.get_num_connections() < 2]
+        if missing:
+            raise AssertionError(f"no subscriber connected to {missing} after 30 s")
         for c in cls.rig.cameras:
             info_pubs[c.name].publish(infos[c.camera_info_topic])
         time.sleep(1.0)
