@@ -27,10 +27,11 @@ import numpy as np
 from transfusion_pose.skeleton import JOINTS
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
-PIPELINE_CANDIDATES = (
-    "/work/build_train/devel/lib/transfusion_pose/offline_pipeline",
-    "/work/build_live/devel/lib/transfusion_pose/offline_pipeline",
-)
+# The build that scripts/setup.sh makes, then the devel spaces of the sourced workspaces.
+PIPELINE_CANDIDATES = tuple(
+    [os.path.join(REPO, "build", "devel", "lib", "transfusion_pose", "offline_pipeline")] +
+    [os.path.join(prefix, "lib", "transfusion_pose", "offline_pipeline")
+     for prefix in os.environ.get("CMAKE_PREFIX_PATH", "").split(os.pathsep) if prefix])
 BENCHMARK_NETWORK_CANDIDATES = tuple(p.replace("offline_pipeline", "benchmark_network")
                                      for p in PIPELINE_CANDIDATES)
 # Seeds of benchmark rigs/bodies: disjoint from training (< 1e6) and validation (1e6).
@@ -169,7 +170,7 @@ def find_binary(explicit, candidates, name):
         return found
     raise ValueError(f"--{name.replace('_', '-')}: no {name} binary found (tried "
                      f"{[explicit] if explicit else []} + {list(candidates)}); build it with "
-                     f"cmake -S {REPO} -B /work/build_train && make -C /work/build_train {name}")
+                     f"bash {os.path.join(REPO, 'scripts', 'setup.sh')}")
 
 
 def ensure_benchmark(name, root, parts, frames, regenerate=False):
