@@ -28,6 +28,7 @@ struct Rig {
   std::string world_frame = "world";
   std::vector<RigCamera> cameras;
   std::vector<std::pair<std::string, std::string>> pairs;
+  std::string source;  // the file it was loaded from, for error messages ("" when built in code)
   int index(const std::string& camera_name) const;                // -1 when absent
   const RigCamera& camera(const std::string& camera_name) const;  // throws RigError
 };

@@ -194,7 +194,9 @@ int Rig::index(const std::string& camera_name) const {
 
 const RigCamera& Rig::camera(const std::string& camera_name) const {
   const int i = index(camera_name);
-  if (i < 0) throw RigError("rig: no camera named '" + camera_name + "'");
+  if (i < 0)
+    throw RigError((source.empty() ? std::string("rig") : "rig file '" + source + "'") +
+                   ": no camera named '" + camera_name + "'");
   return cameras[i];
 }
 
@@ -237,6 +239,7 @@ Rig loadRig(const std::string& path) {
       ctx.fail(key, "duplicate pair [" + a + ", " + b + "]");
     rig.pairs.emplace_back(a, b);
   }
+  rig.source = path;
   return rig;
 }
 

@@ -169,7 +169,9 @@ TEST(Rig, ValidFixtureWithInlineAndFileIntrinsics) {
   EXPECT_NEAR(uv.x(), 318.5, 1e-9);
   EXPECT_NEAR(uv.y(), 241.0, 1e-9);
   EXPECT_EQ(rig.index("nobody"), -1);
-  EXPECT_THROW(rig.camera("nobody"), RigError);
+  const std::string unknown = rigErrorOf([&] { rig.camera("nobody"); });
+  EXPECT_NE(unknown.find(rig.source), std::string::npos) << unknown;  // names the file
+  EXPECT_NE(unknown.find("'nobody'"), std::string::npos) << unknown;
   // The same calibration file read on its own.
   const CameraIntrinsics direct = loadCalibrationYaml(kFixtures + "calib/right.yaml");
   EXPECT_EQ(direct.K, right.intrinsics.K);
