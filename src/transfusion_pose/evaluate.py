@@ -302,6 +302,17 @@ def markdown_table(results):
     return "\n".join(lines)
 
 
+def reused_run(out_json, run_key):
+    """The record of an earlier offline_pipeline run of the same model file on the same part
+    (written next to its pose file), or None."""
+    try:
+        with open(out_json + ".run") as f:
+            record = json.load(f)
+    except (OSError, json.JSONDecodeError):
+        return None
+    return record if record.get("key") == run_key and os.path.isfile(out_json) else None
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="evaluate.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -314,6 +325,9 @@ def build_parser():
     p.add_argument("--frames", type=int, default=25, help="frames per folder")
     p.add_argument("--regenerate", action="store_true", help="rebuild the benchmark sets")
     p.add_argument("--crop", choices=("gt", "feedback", "full"), default="gt")
+    p.add_argument("--reuse", action="store_true",
+                   help="keep the pose files in --out of earlier runs of the same model file on "
+                        "the same part (an interrupted evaluation resumes)")
     p.add_argument("--pipeline", default=os.environ.get("TRANSFUSION_OFFLINE_PIPELINE"),
                    help="offline_pipeline binary (default: the build dirs, then PATH)")
     p.add_argument("--benchmark-network", default=None,
@@ -344,15 +358,25 @@ def main(argv=None):
         preds, gts, summaries, wall = [], [], [], 0.0
         for k, part in enumerate(benches[bench]):
             out_json = os.path.join(args.out, f"{bench}__{label}__part{k}.json")
-            summary, seconds = run_pipeline(pipeline, part, model, out_json, args.crop, args.threads)
+            run_key = {"model": os.path.abspath(model), "model_bytes": os.path.getsize(model),
+                       "model_mtime": os.path.getmtime(model), "part": os.path.abspath(part),
+                       "crop": args.crop}
+            summary, seconds = (reused_run(out_json, run_key) if args.reuse else None), 0.0
+            if summary is None:
+                summary, seconds = run_pipeline(pipeline, part, model, out_json, args.crop,
+                                                args.threads)
+                with open(out_json + ".run", "w") as f:
+                    json.dump({"key": run_key, "summary": summary, "wall_s": seconds}, f)
+            else:
+                summary, seconds = summary["summary"], summary["wall_s"]
             summaries.append(summary)
-            wall += seconds
+            wall = None if wall is None or seconds is None else wall + seconds  # None: unknown
             preds.append(load_pose_file(out_json))
             gts.append(load_pose_file(os.path.join(part, "gt.json")))
         names = [f"part{k}" for k in range(len(preds))]
         metrics = evaluate_poses(pooled(preds, names), pooled(gts, names), jdr_threshold(size))
         metrics.update({"model": os.path.abspath(model), "pipeline_summaries": summaries,
-                        "pipeline_wall_s": round(wall, 2), "crop": args.crop,
+                        "pipeline_wall_s": None if wall is None else round(wall, 2), "crop": args.crop,
                         "gpe_frame": meta.get("gpe_frame"), "fusion": meta.get("fusion"),
                         "provenance": meta.get("provenance")})
         results.setdefault(bench, {})[label] = metrics

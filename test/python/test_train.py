@@ -1,5 +1,6 @@
 """Training pieces: heatmap targets, losses, and a tiny end-to-end run with checkpoint resume."""
 import csv
+import json
 import os
 
 import numpy as np
@@ -331,3 +332,17 @@ def test_robust_sample_substitutes_failing_indices():
     expect = StubSampler(0, 32).sample(3 + train_mod.SUBSTITUTE_OFFSET)
     assert np.array_equal(sub["views"][0]["image"], expect["views"][0]["image"])
     assert np.array_equal(good["views"][1]["image"], StubSampler(0, 32).sample(2)["views"][1]["image"])
+
+
+def test_evaluate_reuses_only_a_matching_run(tmp_path):
+    from transfusion_pose.evaluate import reused_run
+    out = tmp_path / "bench__m__part0.json"
+    key = {"model": "/m.pt", "model_bytes": 10, "model_mtime": 1.0, "part": "/p", "crop": "gt"}
+    assert reused_run(str(out), key) is None  # nothing there
+    (tmp_path / "bench__m__part0.json.run").write_text(
+        json.dumps({"key": key, "summary": {"mpjpe_mm": 5.0}, "wall_s": 2.0}))
+    assert reused_run(str(out), key) is None  # the record without its pose file
+    out.write_text("{}")
+    assert reused_run(str(out), key)["summary"] == {"mpjpe_mm": 5.0}
+    assert reused_run(str(out), dict(key, model_mtime=2.0)) is None  # the model was rewritten
+    assert reused_run(str(out), dict(key, crop="feedback")) is None
