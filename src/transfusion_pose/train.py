@@ -411,6 +411,17 @@ def lr_lambda_factory(total_steps, decay_at, warmup_steps, factor=0.1):
     return lr_lambda
 
 
+def lr_jump_warning(saved_lr, new_lr, step, args):
+    """The decays are fractions of --steps, so resuming with a larger --steps (or other --decay-at)
+    can raise the learning rate of a run that had already decayed; say so, or None."""
+    if new_lr <= saved_lr * 1.01:
+        return None
+    return (f"train.py: WARNING: resuming {args.out} at step {step} raises the learning rate from "
+            f"{saved_lr:.3g} to {new_lr:.3g} (--steps {args.steps} --decay-at "
+            f"{' '.join(str(f) for f in args.decay_at)} put the decays at steps "
+            f"{[int(f * args.steps) for f in args.decay_at]})")
+
+
 # ---------------------------------------------------------------------------------------------
 # Main
 
@@ -504,6 +515,10 @@ def main(argv=None):
         torch.set_rng_state(ck["torch_rng"])
         step, best = ck["step"], ck["best"]
         print(f"resumed {args.out} at step {step}", flush=True)
+        warning = lr_jump_warning(optimizer.param_groups[0]["lr"],
+                                  scheduler.base_lrs[0] * scheduler.lr_lambdas[0](step), step, args)
+        if warning:
+            print(warning, file=sys.stderr, flush=True)
     with open(os.path.join(args.out, "args.json"), "w") as f:
         json.dump(vars(args), f, indent=1)
     train_log = CsvLog(os.path.join(args.out, "train.csv"), TRAIN_FIELDS, step)

@@ -346,3 +346,14 @@ def test_evaluate_reuses_only_a_matching_run(tmp_path):
     assert reused_run(str(out), key)["summary"] == {"mpjpe_mm": 5.0}
     assert reused_run(str(out), dict(key, model_mtime=2.0)) is None  # the model was rewritten
     assert reused_run(str(out), dict(key, crop="feedback")) is None
+
+
+def test_resume_warns_when_the_lr_would_rise():
+    from types import SimpleNamespace
+    args = SimpleNamespace(out="runs/x", steps=10000, decay_at=[0.8, 0.92])
+    lam = train_mod.lr_lambda_factory(args.steps, args.decay_at, warmup_steps=200)
+    # a run decayed twice (1e-5) resumed at step 2500 with 10000 steps: back to 1e-3
+    warning = train_mod.lr_jump_warning(1e-5, 1e-3 * lam(2500), 2500, args)
+    assert warning and "1e-05 to 0.001" in warning and "[8000, 9200]" in warning
+    assert train_mod.lr_jump_warning(1e-3, 1e-3 * lam(2500), 2500, args) is None
+    assert train_mod.lr_jump_warning(1e-3, 1e-4, 2500, args) is None  # lowering is fine
