@@ -302,6 +302,21 @@ def markdown_table(results):
     return "\n".join(lines)
 
 
+def run_or_reuse(pipeline, part, model, out_json, args):
+    """run_pipeline, recording the run next to its pose file; with --reuse an earlier record of
+    the same model file on the same part stands in for it. -> (summary, wall seconds or None)."""
+    key = {"model": os.path.abspath(model), "model_bytes": os.path.getsize(model),
+           "model_mtime": os.path.getmtime(model), "part": os.path.abspath(part),
+           "crop": args.crop}
+    record = reused_run(out_json, key) if args.reuse else None
+    if record is not None:
+        return record["summary"], record["wall_s"]
+    summary, seconds = run_pipeline(pipeline, part, model, out_json, args.crop, args.threads)
+    with open(out_json + ".run", "w") as f:
+        json.dump({"key": key, "summary": summary, "wall_s": seconds}, f)
+    return summary, seconds
+
+
 def reused_run(out_json, run_key):
     """The record of an earlier offline_pipeline run of the same model file on the same part
     (written next to its pose file), or None."""
@@ -358,17 +373,7 @@ def main(argv=None):
         preds, gts, summaries, wall = [], [], [], 0.0
         for k, part in enumerate(benches[bench]):
             out_json = os.path.join(args.out, f"{bench}__{label}__part{k}.json")
-            run_key = {"model": os.path.abspath(model), "model_bytes": os.path.getsize(model),
-                       "model_mtime": os.path.getmtime(model), "part": os.path.abspath(part),
-                       "crop": args.crop}
-            summary, seconds = (reused_run(out_json, run_key) if args.reuse else None), 0.0
-            if summary is None:
-                summary, seconds = run_pipeline(pipeline, part, model, out_json, args.crop,
-                                                args.threads)
-                with open(out_json + ".run", "w") as f:
-                    json.dump({"key": run_key, "summary": summary, "wall_s": seconds}, f)
-            else:
-                summary, seconds = summary["summary"], summary["wall_s"]
+            summary, seconds = run_or_reuse(pipeline, part, model, out_json, args)
             summaries.append(summary)
             wall = None if wall is None or seconds is None else wall + seconds  # None: unknown
             preds.append(load_pose_file(out_json))

@@ -30,16 +30,17 @@ def bag_path(tmp_path_factory):
     return out
 
 
-def read(bag_path):
-    topics = {}
+@pytest.fixture(scope="module")
+def topics(bag_path):
+    """topic -> [(bag time, message)] of the bag, read once."""
+    out = {}
     with rosbag.Bag(bag_path) as bag:
         for topic, msg, t in bag.read_messages():
-            topics.setdefault(topic, []).append((t, msg))
-    return topics
+            out.setdefault(topic, []).append((t, msg))
+    return out
 
 
-def test_topics_and_stamps(bag_path):
-    topics = read(bag_path)
+def test_topics_and_stamps(topics):
     rig = load_rig(RIG)
     assert len(topics["/tf_static"]) == 1
     assert len(topics["/tf_static"][0][1].transforms) == len(rig.cameras)
@@ -54,8 +55,7 @@ def test_topics_and_stamps(bag_path):
         assert len(topics[f"/{cam.name}/roi"]) == FRAMES
 
 
-def test_roi_is_the_reference_root_box(bag_path):
-    topics = read(bag_path)
+def test_roi_is_the_reference_root_box(topics):
     rig = load_rig(RIG)
     roots = [m.positions[0] for _, m in topics["/ground_truth/skeleton"]]
     checked = 0

@@ -1,9 +1,9 @@
 #!/usr/bin/python3
 """Shared part of the rostest nodes: waits until the transfusion_pose graph is up, then records
 what it publishes while the bag plays (camera_info receipts as the input stamps, Keypoints2D,
-Skeleton3D, markers, diagnostics, ground truth, person ROIs) with wall-clock receipt times.
-It subscribes to every topic of the test bags, so that `rosbag play --wait-for-subscribers` starts
-also when no nodelet uses a topic (the ROIs without ~use_roi)."""
+Skeleton3D, markers, diagnostics, ground truth) with wall-clock receipt times. It also subscribes
+to the person ROIs, unrecorded, so that `rosbag play --wait-for-subscribers` starts when no nodelet
+uses them (without ~use_roi)."""
 import threading
 import time
 
@@ -34,7 +34,6 @@ class GraphRecorder:
         self.lock = threading.Lock()
         self.inputs = {c["name"]: {} for c in self.cameras}      # camera -> {stamp: wall}
         self.keypoints = {c["name"]: [] for c in self.cameras}   # camera -> [(wall, msg)]
-        self.rois = {c["name"]: [] for c in self.cameras}        # camera -> [(wall, msg)]
         self.skeletons = []                                      # [(wall, msg)]
         self.markers = []                                        # [(wall, msg)]
         self.ground_truth = {}                                   # stamp -> msg
@@ -71,9 +70,7 @@ class GraphRecorder:
             self._subs.append(rospy.Subscriber(
                 f"/{name}/keypoints", Keypoints2D,
                 lambda m, n=name: self._append(self.keypoints[n], m), queue_size=100))
-            self._subs.append(rospy.Subscriber(
-                f"/{name}/roi", RegionOfInterest,
-                lambda m, n=name: self._append(self.rois[n], m), queue_size=100))
+            self._subs.append(rospy.Subscriber(f"/{name}/roi", RegionOfInterest, queue_size=1))
             self._subs.append(rospy.Subscriber(
                 c["camera_info_topic"], CameraInfo,
                 lambda m, n=name: self._on_input(n, m), queue_size=100))
