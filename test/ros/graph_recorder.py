@@ -7,6 +7,7 @@ uses them (without ~use_roi)."""
 import threading
 import time
 
+import rosgraph
 import rospy
 import tf2_ros
 import yaml
@@ -152,6 +153,23 @@ class GraphRecorder:
                 if k.endswith(": triangulation"):
                     return v
         return {}
+
+
+def wait_for_connections(publishers, timeout=30.0):
+    """Blocks until each rospy publisher is connected to every subscriber the master lists for its
+    topic. rospy connects lazily: a message published before that is lost for the late one."""
+    master = rosgraph.Master(rospy.get_name())
+    deadline = time.time() + timeout
+    while True:
+        subscribers = {topic: len(nodes) for topic, nodes in master.getSystemState()[1]}
+        pending = [p.resolved_name for p in publishers
+                   if p.get_num_connections() < subscribers.get(p.resolved_name, 0)]
+        if not pending:
+            return
+        if time.time() > deadline:
+            raise AssertionError(f"publishers not connected to all subscribers after {timeout} s: "
+                                 f"{pending}")
+        time.sleep(0.1)
 
 
 def has_root(msg):

@@ -14,7 +14,7 @@ from rosgraph_msgs.msg import Log
 from sensor_msgs.msg import CameraInfo, Image
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_recorder import GraphRecorder  # noqa: E402
+from graph_recorder import GraphRecorder, wait_for_connections  # noqa: E402
 
 FRAMES = 20
 
@@ -36,7 +36,7 @@ class BadInputs(unittest.TestCase):
         pubs = {t: rospy.Publisher(t, Image if t in [i for i, _ in topics.values()] else CameraInfo,
                                    queue_size=5) for pair in topics.values() for t in pair}
         cls.rec.wait_for_graph()
-        time.sleep(1.0)  # let the publishers connect
+        wait_for_connections(list(pubs.values()))
         cam1_info, cam3_image = topics["cam1"][1], topics["cam3"][0]
         rate = rospy.Rate(5)
         for i, frame in enumerate(cls.frames):

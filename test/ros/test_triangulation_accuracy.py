@@ -16,7 +16,7 @@ import rostest
 from sensor_msgs.msg import CameraInfo
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_recorder import GraphRecorder, has_root  # noqa: E402
+from graph_recorder import GraphRecorder, has_root, wait_for_connections  # noqa: E402
 
 from transfusion_pose.msg import Keypoints2D  # noqa: E402
 from transfusion_pose.rig import load_rig  # noqa: E402
@@ -44,16 +44,8 @@ class TriangulationAccuracy(unittest.TestCase):
         info_pubs = {c.name: rospy.Publisher(c.camera_info_topic, CameraInfo, queue_size=10,
                                              latch=True) for c in cls.rig.cameras}
         cls.rec.wait_for_graph(keypoints=False)
-        # rospy connects publishers lazily: a frame sent before the nodelet's subscription to a
-        # camera is up would reach it with a view missing. Both the nodelet and the recorder
-        # subscribe to every topic published here.
-        pubs = list(kp_pubs.values()) + list(info_pubs.values())
-        deadline = time.time() + 30.0
-        while any(p.get_num_connections() < 2 for p in pubs) and time.time() < deadline:
-            time.sleep(0.1)
-        missing = [p.resolved_name for p in pubs if p.get_num_connections() < 2]
-        if missing:
-            raise AssertionError(f"no subscriber connected to {missing} after 30 s")
+        # A frame sent before the nodelet's subscription to a camera is up would miss a view.
+        wait_for_connections(list(kp_pubs.values()) + list(info_pubs.values()))
         for c in cls.rig.cameras:
             info_pubs[c.name].publish(infos[c.camera_info_topic])
         time.sleep(1.0)
