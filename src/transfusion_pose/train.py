@@ -236,8 +236,10 @@ class PairStream(torch.utils.data.IterableDataset):
         info = torch.utils.data.get_worker_info()
         wid, nworkers = (0, 1) if info is None else (info.id, info.num_workers)
         if info is not None:
-            # Ctrl-C reaches the whole process group: only the main process checkpoints and stops.
+            # Ctrl-C (or a kill of the process group, pkill -f) reaches the workers too: only the
+            # main process checkpoints and stops, and it ends the workers itself.
             signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
             torch.set_num_threads(1)
             try:  # the renderer's many tiny BLAS calls crawl with a threaded OpenBLAS when loaded
                 from transfusion_pose.synth.runtime import limit_blas_threads
@@ -397,6 +399,7 @@ class CsvLog:
             csv.DictWriter(f, fieldnames=self.fields).writerow(row)
 
 
+DEFAULT_LR = 1e-3
 TRAIN_FIELDS = ["step", "time_s", "loss", "hm_loss", "gpe_loss", "lr", "pairs_per_s"]
 VAL_FIELDS = ["step", "time_s", "val_hm_loss", "val_gpe_loss", "val_pck", "val_pck_occluded",
               "val_err_px"]
@@ -409,6 +412,16 @@ def lr_lambda_factory(total_steps, decay_at, warmup_steps, factor=0.1):
         warm = min(1.0, (step + 1) / warmup_steps) if warmup_steps > 0 else 1.0
         return warm * factor ** sum(step >= m for m in milestones)
     return lr_lambda
+
+
+def set_base_lr(optimizer, scheduler, lr):
+    """A resumed scheduler restores the checkpoint's base LR; a new --lr must replace it there and
+    in the optimizer (whose current LR the scheduler sets on its next step)."""
+    scheduler.base_lrs = [lr for _ in scheduler.base_lrs]
+    factor = scheduler.lr_lambdas[0](scheduler.last_epoch)
+    for group in optimizer.param_groups:
+        group["initial_lr"] = lr
+        group["lr"] = lr * factor
 
 
 def lr_jump_warning(saved_lr, new_lr, step, args):
@@ -436,7 +449,9 @@ def build_parser():
     p.add_argument("--steps", type=int, default=12000, help="step budget (LR decays are fractions of it)")
     p.add_argument("--batch-size", type=int, default=4, help="view pairs per step")
     p.add_argument("--image-size", type=int, default=128, help="crop size (official 256)")
-    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--lr", type=float, default=None,
+                   help="base learning rate (default 1e-3); with --resume it replaces the "
+                        "checkpoint's (a warm restart), without it the checkpoint's is kept")
     p.add_argument("--decay-at", type=float, nargs="*", default=[0.5, 0.75],
                    help="fractions of --steps where the LR is multiplied by 0.1")
     p.add_argument("--warmup-steps", type=int, default=200, help="linear LR warm-up (from scratch)")
@@ -501,7 +516,7 @@ def main(argv=None):
                                layers=args.layers, ffn=args.ffn, channels=args.channels,
                                fusion=variant["fusion"], gpe=variant["gpe"])
     model = TransFusion(config)
-    optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
+    optimizer = torch.optim.Adam(model.parameters(), lr=args.lr or DEFAULT_LR)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lr_lambda_factory(args.steps, args.decay_at, args.warmup_steps))
     step, best = 0, {"val_pck": -1.0, "step": -1}
@@ -514,8 +529,11 @@ def main(argv=None):
         scheduler.load_state_dict(ck["scheduler"])
         torch.set_rng_state(ck["torch_rng"])
         step, best = ck["step"], ck["best"]
-        print(f"resumed {args.out} at step {step}", flush=True)
-        warning = lr_jump_warning(optimizer.param_groups[0]["lr"],
+        saved_lr = optimizer.param_groups[0]["lr"]
+        if args.lr is not None:
+            set_base_lr(optimizer, scheduler, args.lr)
+        print(f"resumed {args.out} at step {step} (base lr {scheduler.base_lrs[0]:.3g})", flush=True)
+        warning = lr_jump_warning(saved_lr,
                                   scheduler.base_lrs[0] * scheduler.lr_lambdas[0](step), step, args)
         if warning:
             print(warning, file=sys.stderr, flush=True)

@@ -231,6 +231,17 @@ def test_tiny_training_runs_and_resumes(tmp_path, monkeypatch):
     assert ck3["scheduler"]["last_epoch"] == 3
     rows = list(csv.DictReader(open(os.path.join(out, "train.csv"))))
     assert [int(r["step"]) for r in rows] == [1, 2, 3]
+    # no --lr: the checkpoint's base LR 1e-3, decayed twice (default decays at steps 1 and 2)
+    assert float(rows[-1]["lr"]) == pytest.approx(1e-5)
+
+    # a warm restart: --lr replaces the checkpoint's base LR, the decays then scale it
+    assert train_mod.main(TINY + ["--out", out, "--steps", "5", "--ckpt-every", "1", "--lr", "3e-4",
+                                  "--decay-at", "1.0", "--val-every", "0", "--resume",
+                                  "--cache-dir", str(tmp_path)]) == 0
+    rows = list(csv.DictReader(open(os.path.join(out, "train.csv"))))
+    assert [float(r["lr"]) for r in rows[3:]] == pytest.approx([3e-4, 3e-5])
+    ck5 = train_mod.load_checkpoint(train_mod.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
+    assert ck5["scheduler"]["base_lrs"] == pytest.approx([3e-4])
 
 
 def test_training_decreases_loss_on_a_fixed_batch():
