@@ -565,6 +565,7 @@ def main(argv=None):
     t_log, pairs_since = time.time(), 0
     model.train()
     data = iter(loader)
+    validated = (None, {})  # (step, metrics) of the latest validation, for the exports
 
     def checkpoint():
         save_checkpoint(os.path.join(ckpt_dir, f"step_{step:07d}.pt"), model, optimizer, scheduler,
@@ -600,6 +601,7 @@ def main(argv=None):
             t_log, pairs_since = now, 0
         if val is not None and (step % args.val_every == 0 or step == args.steps):
             metrics = validate(model, val, args)
+            validated = (step, metrics)
             val_log.write({"step": step, "time_s": round(elapsed_before + time.time() - t0, 1),
                            **{k: f"{v:.6f}" for k, v in metrics.items()}})
             bar.write(f"step {step}: " + " ".join(f"{k}={v:.4f}" for k, v in metrics.items()))
@@ -617,13 +619,15 @@ def main(argv=None):
         if step % args.ckpt_every == 0:
             checkpoint()
         if args.export_every > 0 and step % args.export_every == 0:
-            export_model(model, args, os.path.join(args.out, "model_latest.pt"), step, {})
+            export_model(model, args, os.path.join(args.out, "model_latest.pt"), step,
+                         validated[1] if validated[0] == step else {})
     checkpoint()
     bar.close()
     if stop["signal"] is not None:
         print(f"stopped by signal {stop['signal']} at step {step}; checkpoint written", flush=True)
-    else:
-        export_model(model, args, os.path.join(args.out, "model_latest.pt"), step, {})
+    else:  # the final export carries the final validation (the model card quotes it)
+        export_model(model, args, os.path.join(args.out, "model_latest.pt"), step,
+                     validated[1] if validated[0] == step else {})
         print(f"done: {step} steps, best val_pck {best['val_pck']:.4f} at step {best['step']}",
               flush=True)
     return 0

@@ -216,6 +216,10 @@ def test_tiny_training_runs_and_resumes(tmp_path, monkeypatch):
     assert len(val) == 1 and 0.0 <= float(val[0]["val_pck"]) <= 1.0
     assert os.path.isfile(os.path.join(out, "best.pt"))
     assert os.path.isfile(os.path.join(out, "model_best.pt"))
+    from transfusion_pose.export import load_exported
+    provenance = load_exported(os.path.join(out, "model_latest.pt"))[1]["provenance"]
+    assert provenance["step"] == 2  # the final export carries the final validation
+    assert provenance["val_pck"] == pytest.approx(float(val[0]["val_pck"]), abs=1e-5)
     assert len(list(cache.glob("*/*.npz"))) == 4  # 2 steps x 2 pairs rendered once, cached
 
     ck = train_mod.load_checkpoint(ckpts[-1])
