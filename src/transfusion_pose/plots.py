@@ -42,21 +42,22 @@ def plot_training(run_dirs, out_png, labels=None, smooth=20):
         run_dirs = [run_dirs]
     labels = labels or [os.path.basename(os.path.normpath(d)) for d in run_dirs]
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    for run, label in zip(run_dirs, labels):
+    for i, (run, label) in enumerate(zip(run_dirs, labels)):
+        c = f"C{i}"  # one colour per run: train solid, validation dashed
         tr = read_csv(os.path.join(run, "train.csv"))
         va = read_csv(os.path.join(run, "val.csv"))
         if tr:
             k = min(smooth, max(1, len(tr["step"]) // 5))
             steps = tr["step"][k - 1:] if len(tr["step"]) >= k else tr["step"]
-            axes[0].plot(steps, _smooth(tr["hm_loss"], k), label=f"{label} train")
+            axes[0].plot(steps, _smooth(tr["hm_loss"], k), color=c, label=f"{label} train")
             if np.nanmax(tr["gpe_loss"]) > 0:
-                axes[1].plot(steps, _smooth(tr["gpe_loss"], k), label=f"{label} train")
+                axes[1].plot(steps, _smooth(tr["gpe_loss"], k), color=c, label=f"{label} train")
         if va:
-            axes[0].plot(va["step"], va["val_hm_loss"], "o--", ms=3, label=f"{label} val")
+            axes[0].plot(va["step"], va["val_hm_loss"], "o--", ms=3, color=c, label=f"{label} val")
             if np.nanmax(va["val_gpe_loss"]) > 0:
-                axes[1].plot(va["step"], va["val_gpe_loss"], "o--", ms=3, label=f"{label} val")
-            axes[2].plot(va["step"], va["val_pck"], "o-", ms=3, label=f"{label} all")
-            axes[2].plot(va["step"], va["val_pck_occluded"], "x:", ms=3, label=f"{label} occluded")
+                axes[1].plot(va["step"], va["val_gpe_loss"], "o--", ms=3, color=c, label=f"{label} val")
+            axes[2].plot(va["step"], va["val_pck"], "o-", ms=3, color=c, label=f"{label} all")
+            axes[2].plot(va["step"], va["val_pck_occluded"], "x:", ms=3, color=c, label=f"{label} occluded")
     axes[0].set_title("heatmap loss (JointsMSE, 2 views)")
     axes[0].set_yscale("log")
     axes[1].set_title("epipolar-field GPE loss")
