@@ -10,7 +10,8 @@ dataset folders (one world = rig, room, occluders, person per folder) of --frame
 For each (model, part) the real inference path runs (`offline_pipeline --crop gt` by default)
 and the pooled pose files are scored here against gt.json: MPJPE in mm in the world frame without
 alignment (per frame mean over joints, then over frames), per joint, on frames where some joint
-is occluded in some view, and the 2-D JDR (official radius 0.5 x image_size/10 original px).
+is occluded in some view, the 2-D JDR (official radius 0.5 x image_size/10 original px), and the
+left/right collapse rate (a left and right joint triangulated onto the same limb).
 Writes OUT/results.json, OUT/results.md and per-joint plots; prints the markdown table.
 """
 import argparse
@@ -24,7 +25,7 @@ import time
 
 import numpy as np
 
-from transfusion_pose.skeleton import JOINTS
+from transfusion_pose.skeleton import FLIP_PAIRS, JOINTS
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 # The build that scripts/setup.sh makes, then the devel spaces of the sourced workspaces.
@@ -82,6 +83,9 @@ def _joints2d(view):
 
 # A joint counts as hidden when this many views cannot see it (occluder or self-occlusion).
 HIDDEN_MIN_VIEWS = 2
+# Left and right predictions closer than this fraction of their true distance count as collapsed
+# onto one limb (true knees are ~20 cm apart; 25 % leaves room for ordinary errors).
+LR_COLLAPSE_RATIO = 0.25
 
 
 def jdr_threshold(image_size):
@@ -96,12 +100,15 @@ def evaluate_poses(pred, gt, jdr_radius_px):
     then mean over frames; 'occluded' frames are those where the truth marks some joint of some
     view as not visible (as the C++ evaluation; with self-occlusion that is most frames), and
     'hidden joints' are the joints not visible in at least HIDDEN_MIN_VIEWS views, where a
-    single view cannot see them and fusion has to help.
+    single view cannot see them and fusion has to help. 'lr_collapse' is the fraction of
+    (frame, left/right joint pair) where the two predictions lie closer than LR_COLLAPSE_RATIO x
+    their true distance: a network that has not learnt which limb is left puts both on one limb.
     """
     gt_frames = {str(f["id"]): f for f in gt["frames"]}
     frame_err, occl_err, hidden_err = [], [], []
     per_joint = [[] for _ in JOINTS]
     missing = unmatched = 0
+    lr_collapsed, lr_pairs = 0, 0
     jdr_hits = np.zeros(len(JOINTS))
     jdr_hits_vis = np.zeros(len(JOINTS))
     jdr_count = np.zeros(len(JOINTS))
@@ -115,6 +122,11 @@ def evaluate_poses(pred, gt, jdr_radius_px):
         err = np.linalg.norm(p3 - g3, axis=1) * 1000.0  # metres -> mm
         ok = np.isfinite(err)
         missing += int((~ok).sum())
+        for r, l in FLIP_PAIRS:
+            if ok[r] and ok[l]:
+                lr_pairs += 1
+                lr_collapsed += int(np.linalg.norm(p3[r] - p3[l]) <
+                                    LR_COLLAPSE_RATIO * np.linalg.norm(g3[r] - g3[l]))
         if ok.any():
             frame_err.append(err[ok].mean())
             for j in np.nonzero(ok)[0]:
@@ -154,6 +166,7 @@ def evaluate_poses(pred, gt, jdr_radius_px):
         "jdr": float(np.nanmean(jdr_joint)) if jdr_count.any() else nan,
         "jdr_per_joint": [float(x) for x in jdr_joint],
         "jdr_visible": float(np.nanmean(jdr_vis_joint)) if jdr_count_vis.any() else nan,
+        "lr_collapse": lr_collapsed / lr_pairs if lr_pairs else nan,
     }
 
 
@@ -286,18 +299,19 @@ def markdown_table(results):
     labels = list(dict.fromkeys(l for b in benches for l in results[b]))
     head = ["model"] + [f"{b} {m}" for b in benches
                         for m in ("MPJPE mm", "occluded-frame MPJPE mm", "hidden-joint MPJPE mm",
-                                  "JDR %")]
+                                  "JDR %", "L/R collapse %")]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label in labels:
         cells = [label]
         for b in benches:
             m = results[b].get(label)
             if m is None:
-                cells += ["not measured"] * 4
+                cells += ["not measured"] * 5
             else:
                 cells += [_fmt(m["mpjpe_mm"]), _fmt(m["mpjpe_occluded_mm"]),
                           _fmt(m.get("mpjpe_hidden_joints_mm")),
-                          _fmt(100 * m["jdr"] if m["jdr"] == m["jdr"] else m["jdr"])]
+                          _fmt(100 * m["jdr"] if m["jdr"] == m["jdr"] else m["jdr"]),
+                          _fmt(100 * m["lr_collapse"] if "lr_collapse" in m else None)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -335,6 +335,25 @@ def test_evaluate_poses_hand_made():
     assert m["hidden_joints"] == 1 and m["mpjpe_hidden_joints_mm"] == pytest.approx(30.0)
 
 
+def test_evaluate_poses_counts_left_right_collapse():
+    from transfusion_pose.evaluate import evaluate_poses, markdown_table
+    from transfusion_pose.skeleton import FLIP_PAIRS
+    gt3 = np.zeros((17, 3))
+    for r, l in FLIP_PAIRS:  # right joints at y = -0.1, left at +0.1: 20 cm apart
+        gt3[r, 1], gt3[l, 1] = -0.1, 0.1
+    collapsed = gt3.copy()
+    r, l = FLIP_PAIRS[1]  # the knees: both on the right knee (2 of 6 pairs over two frames)
+    collapsed[l] = collapsed[r] + [0.0, 0.04, 0.0]  # 4 cm apart: < 25 % of 20 cm
+    swapped = gt3.copy()
+    swapped[[r, l]] = swapped[[l, r]]  # a swap is an error, but not a collapse
+    gt = {"frames": [{"id": 0, "joints_3d": gt3.tolist()}, {"id": 1, "joints_3d": gt3.tolist()}]}
+    pred = {"frames": [{"id": 0, "joints_3d": collapsed.tolist()},
+                       {"id": 1, "joints_3d": swapped.tolist()}]}
+    m = evaluate_poses(pred, gt, 6.4)
+    assert m["lr_collapse"] == pytest.approx(1 / 12)
+    assert markdown_table({"b": {"m": m}}).endswith(" | 8.3 |")
+
+
 def test_robust_sample_substitutes_failing_indices():
     class Flaky(StubSampler):
         def sample(self, index):
