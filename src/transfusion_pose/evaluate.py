@@ -86,6 +86,21 @@ HIDDEN_MIN_VIEWS = 2
 # Left and right predictions closer than this fraction of their true distance count as collapsed
 # onto one limb (true knees are ~20 cm apart; 25 % leaves room for ordinary errors).
 LR_COLLAPSE_RATIO = 0.25
+# In an image, left/right pairs closer than this (px) are not counted: in a side view the two
+# knees may overlap, and then the same point is right for both.
+LR_MIN_IMAGE_DIST_PX = 8.0
+
+
+def lr_collapse_counts(pred, true, min_true_dist=0.0):
+    """(collapsed, counted) over the left/right joint pairs of one skeleton (3-D or 2-D points):
+    a pair counts where both predictions exist and the true distance exceeds min_true_dist."""
+    collapsed = counted = 0
+    for r, l in FLIP_PAIRS:
+        dp, dt = np.linalg.norm(pred[r] - pred[l]), np.linalg.norm(true[r] - true[l])
+        if np.isfinite(dp) and np.isfinite(dt) and dt > min_true_dist:
+            counted += 1
+            collapsed += int(dp < LR_COLLAPSE_RATIO * dt)
+    return collapsed, counted
 
 
 def jdr_threshold(image_size):
@@ -102,13 +117,14 @@ def evaluate_poses(pred, gt, jdr_radius_px):
     'hidden joints' are the joints not visible in at least HIDDEN_MIN_VIEWS views, where a
     single view cannot see them and fusion has to help. 'lr_collapse' is the fraction of
     (frame, left/right joint pair) where the two predictions lie closer than LR_COLLAPSE_RATIO x
-    their true distance: a network that has not learnt which limb is left puts both on one limb.
+    their true distance: a network that has not learnt which limb is left puts both on one limb;
+    'lr_collapse_2d' counts the same per view in the image.
     """
     gt_frames = {str(f["id"]): f for f in gt["frames"]}
     frame_err, occl_err, hidden_err = [], [], []
     per_joint = [[] for _ in JOINTS]
     missing = unmatched = 0
-    lr_collapsed, lr_pairs = 0, 0
+    lr_3d, lr_2d = np.zeros(2, int), np.zeros(2, int)  # (collapsed, counted) pairs
     jdr_hits = np.zeros(len(JOINTS))
     jdr_hits_vis = np.zeros(len(JOINTS))
     jdr_count = np.zeros(len(JOINTS))
@@ -122,11 +138,7 @@ def evaluate_poses(pred, gt, jdr_radius_px):
         err = np.linalg.norm(p3 - g3, axis=1) * 1000.0  # metres -> mm
         ok = np.isfinite(err)
         missing += int((~ok).sum())
-        for r, l in FLIP_PAIRS:
-            if ok[r] and ok[l]:
-                lr_pairs += 1
-                lr_collapsed += int(np.linalg.norm(p3[r] - p3[l]) <
-                                    LR_COLLAPSE_RATIO * np.linalg.norm(g3[r] - g3[l]))
+        lr_3d += lr_collapse_counts(p3, g3)
         if ok.any():
             frame_err.append(err[ok].mean())
             for j in np.nonzero(ok)[0]:
@@ -142,7 +154,9 @@ def evaluate_poses(pred, gt, jdr_radius_px):
             pv = f.get("views", {}).get(cam)
             if pv is None:
                 continue
-            d = np.linalg.norm(_joints2d(pv) - _joints2d(gv), axis=1)
+            p2, g2 = _joints2d(pv), _joints2d(gv)
+            lr_2d += lr_collapse_counts(p2, g2, LR_MIN_IMAGE_DIST_PX)
+            d = np.linalg.norm(p2 - g2, axis=1)
             hit = np.nan_to_num(d, nan=np.inf) <= jdr_radius_px
             vis = np.asarray(gv.get("visible", [True] * len(JOINTS)), dtype=bool)
             jdr_hits += hit
@@ -166,7 +180,10 @@ def evaluate_poses(pred, gt, jdr_radius_px):
         "jdr": float(np.nanmean(jdr_joint)) if jdr_count.any() else nan,
         "jdr_per_joint": [float(x) for x in jdr_joint],
         "jdr_visible": float(np.nanmean(jdr_vis_joint)) if jdr_count_vis.any() else nan,
-        "lr_collapse": lr_collapsed / lr_pairs if lr_pairs else nan,
+        "lr_collapse": lr_3d[0] / lr_3d[1] if lr_3d[1] else nan,
+        # the same per view in the image: whether the network (not the triangulation) collapsed
+        "lr_collapse_2d": lr_2d[0] / lr_2d[1] if lr_2d[1] else nan,
+        "lr_pairs_2d": int(lr_2d[1]),
     }
 
 

@@ -346,11 +346,20 @@ def test_evaluate_poses_counts_left_right_collapse():
     collapsed[l] = collapsed[r] + [0.0, 0.04, 0.0]  # 4 cm apart: < 25 % of 20 cm
     swapped = gt3.copy()
     swapped[[r, l]] = swapped[[l, r]]  # a swap is an error, but not a collapse
-    gt = {"frames": [{"id": 0, "joints_3d": gt3.tolist()}, {"id": 1, "joints_3d": gt3.tolist()}]}
-    pred = {"frames": [{"id": 0, "joints_3d": collapsed.tolist()},
+    # the image: x = 100 * y (px), knees 20 px apart; in the view the left knee collapses
+    # too, the ankles overlap (1 px apart: not counted)
+    gt2, pred2 = gt3[:, :2] * 100.0, collapsed[:, :2] * 100.0
+    r_ank, l_ank = FLIP_PAIRS[2]
+    gt2[l_ank] = gt2[r_ank] + [0.0, 1.0]
+    view_gt = {"c": {"joints_2d": gt2[:, ::-1].tolist()}}
+    view_pred = {"c": {"joints_2d": pred2[:, ::-1].tolist()}}
+    gt = {"frames": [{"id": 0, "joints_3d": gt3.tolist(), "views": view_gt},
+                     {"id": 1, "joints_3d": gt3.tolist()}]}
+    pred = {"frames": [{"id": 0, "joints_3d": collapsed.tolist(), "views": view_pred},
                        {"id": 1, "joints_3d": swapped.tolist()}]}
     m = evaluate_poses(pred, gt, 6.4)
     assert m["lr_collapse"] == pytest.approx(1 / 12)
+    assert m["lr_pairs_2d"] == 5 and m["lr_collapse_2d"] == pytest.approx(1 / 5)
     assert markdown_table({"b": {"m": m}}).endswith(" | 8.3 |")
 
 
