@@ -566,10 +566,19 @@ def main(argv=None):
     model.train()
     data = iter(loader)
     validated = (None, {})  # (step, metrics) of the latest validation, for the exports
+    exported_step = None
 
     def checkpoint():
         save_checkpoint(os.path.join(ckpt_dir, f"step_{step:07d}.pt"), model, optimizer, scheduler,
                         step, best, args)
+
+    def export_latest():
+        """model_latest.pt, carrying this step's validation where there was one (the card quotes
+        it)."""
+        nonlocal exported_step
+        export_model(model, args, os.path.join(args.out, "model_latest.pt"), step,
+                     validated[1] if validated[0] == step else {})
+        exported_step = step
 
     while step < args.steps and stop["signal"] is None:
         b = next(data)
@@ -619,15 +628,14 @@ def main(argv=None):
         if step % args.ckpt_every == 0:
             checkpoint()
         if args.export_every > 0 and step % args.export_every == 0:
-            export_model(model, args, os.path.join(args.out, "model_latest.pt"), step,
-                         validated[1] if validated[0] == step else {})
+            export_latest()
     checkpoint()
     bar.close()
     if stop["signal"] is not None:
         print(f"stopped by signal {stop['signal']} at step {step}; checkpoint written", flush=True)
-    else:  # the final export carries the final validation (the model card quotes it)
-        export_model(model, args, os.path.join(args.out, "model_latest.pt"), step,
-                     validated[1] if validated[0] == step else {})
+    else:
+        if exported_step != step:  # not already exported by --export-every at the last step
+            export_latest()
         print(f"done: {step} steps, best val_pck {best['val_pck']:.4f} at step {best['step']}",
               flush=True)
     return 0
