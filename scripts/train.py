@@ -5,6 +5,9 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 
+from transfusion_pose.cpu import reexec_with_fast_blas  # noqa: E402
+
+reexec_with_fast_blas()  # before numpy/torch load OpenBLAS
 from transfusion_pose.train import main  # noqa: E402
 
 if __name__ == "__main__":

@@ -20,7 +20,8 @@ import torch.nn.functional as F
 
 from transfusion_pose import skeleton
 from transfusion_pose.model import (HEATMAP_STRIDE, IMAGENET_MEAN, IMAGENET_STD, TOKEN_STRIDE,
-                                    TransFusion, TransFusionConfig, sine_position_embedding)
+                                    TransFusion, TransFusionConfig, deconv_phase_weights,
+                                    phase_deconv, sine_position_embedding)
 
 FORMAT_VERSION = 1
 METADATA_FILE = "metadata.json"
@@ -71,15 +72,9 @@ class FastTwoViewExport(nn.Module):
         with torch.no_grad():
             scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
             self.register_buffer("deconv_shift", (bn.bias - bn.running_mean * scale).clone())
-            weight = deconv.weight  # [in, out, 4, 4]
-            # Output row 2i+a takes input rows (i-1, i) with kernel rows (3, 1) for a=0 and rows
-            # (i, i+1) with kernel rows (2, 0) for a=1; the same holds for columns.
-            taps = ([3, 1], [2, 0])
-            for a in (0, 1):
-                for b in (0, 1):
-                    k = weight[:, :, taps[a]][:, :, :, taps[b]].permute(1, 0, 2, 3)
-                    self.register_buffer(f"deconv_phase_{a}{b}",
-                                         (k * scale[:, None, None, None]).contiguous())
+            for k, w in enumerate(deconv_phase_weights(deconv.weight)):
+                self.register_buffer(f"deconv_phase_{k // 2}{k % 2}",
+                                     (w * scale[:, None, None, None]).contiguous())
 
     def _attention(self, mha, query, value):
         n, e = query.shape
@@ -108,15 +103,8 @@ class FastTwoViewExport(nn.Module):
         return tokens
 
     def _deconv_bn_relu(self, x):
-        v, d, n, _ = x.shape
-        phases = []
-        for a in (0, 1):
-            for b in (0, 1):
-                padded = F.pad(x, (1 - b, b, 1 - a, a))  # the two input taps of this phase
-                phases.append(F.conv2d(padded, getattr(self, f"deconv_phase_{a}{b}")))
-        y = torch.stack(phases, 2).reshape(v, d, 2, 2, n, n)
-        y = y.permute(0, 1, 4, 2, 5, 3).reshape(v, d, 2 * n, 2 * n)  # interleave rows, columns
-        return F.relu(y + self.deconv_shift.view(1, -1, 1, 1))
+        weights = [getattr(self, f"deconv_phase_{a}{b}") for a in (0, 1) for b in (0, 1)]
+        return F.relu(phase_deconv(x, weights) + self.deconv_shift.view(1, -1, 1, 1))
 
     def forward(self, images, rays):
         m = self.model

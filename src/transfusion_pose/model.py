@@ -81,6 +81,46 @@ class TransFusionConfig:
         return cls(**values)
 
 
+# ConvTranspose2d(k4, s2, p1) as four 2x2 "phase" convolutions: output row 2i+a takes input rows
+# (i-1, i) with kernel rows (3, 1) for a=0 and rows (i, i+1) with kernel rows (2, 0) for a=1, the
+# same for columns. oneDNN runs them (aten's slow_conv_transpose2d is ~3x slower), autograd flows
+# through the weight slicing, and it avoids the torch 1.13 bf16 ConvTranspose2d trap (a 16x16
+# input gives an 8x8 output; pinned by test_model.py).
+DECONV_TAPS = ([3, 1], [2, 0])
+
+
+def deconv_phase_weights(weight):
+    """ConvTranspose2d weight [in, out, 4, 4] -> the four conv2d weights [out, in, 2, 2] of the
+    phases (a, b) in the order 00, 01, 10, 11."""
+    if tuple(weight.shape[2:]) != (4, 4):
+        raise ValueError(f"deconv weight: expected [in, out, 4, 4], got {tuple(weight.shape)}")
+    return [weight[:, :, DECONV_TAPS[a]][:, :, :, DECONV_TAPS[b]].permute(1, 0, 2, 3)
+            for a in (0, 1) for b in (0, 1)]
+
+
+def phase_deconv(x, phase_weights):
+    """x [N, in, n, n] -> [N, out, 2n, 2n], equal to conv_transpose2d(x, weight, stride=2,
+    padding=1) for phase_weights = deconv_phase_weights(weight)."""
+    v, _, n, _ = x.shape
+    phases = []
+    for k, w in enumerate(phase_weights):
+        a, b = divmod(k, 2)
+        padded = F.pad(x, (1 - b, b, 1 - a, a))  # the two input taps of this phase
+        phases.append(F.conv2d(padded, w))
+    d = phases[0].shape[1]
+    y = torch.stack(phases, 2).reshape(v, d, 2, 2, n, n)
+    return y.permute(0, 1, 4, 2, 5, 3).reshape(v, d, 2 * n, 2 * n)  # interleave rows, columns
+
+
+def set_attention_dropout(model, p):
+    """Dropout on the attention weights only (the [heads, N, N] maps, most of dropout's cost);
+    the residual and FFN dropouts keep config.dropout."""
+    if not 0.0 <= p < 1.0:
+        raise ValueError(f"attention dropout: expected a probability in [0, 1), got {p}")
+    for layer in model.global_encoder.layers:
+        layer.self_attn.dropout = float(p)
+
+
 class Bottleneck(nn.Module):
     expansion = 4
 
@@ -228,6 +268,9 @@ class TransFusion(nn.Module):
             nn.BatchNorm2d(cfg.d_model, momentum=BN_MOMENTUM),
             nn.ReLU(inplace=True))
         self.final_layer = nn.Conv2d(cfg.d_model, cfg.channels, 1)
+        # Training-time switch (not part of the config or the state_dict): run the deconvolution
+        # as phase convolutions; same maths, faster, and the only correct form in bf16.
+        self.use_phase_deconv = False
         self._init_weights()
 
     def _init_weights(self):
@@ -249,6 +292,13 @@ class TransFusion(nn.Module):
     def backbone_forward(self, x):
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
         return self.reduce(self.layer2(self.layer1(x)))
+
+    def head_forward(self, x):
+        """The deconvolution head without the final 1x1: ConvTranspose + BN + ReLU."""
+        deconv, bn, relu = self.deconv_layers
+        if self.use_phase_deconv or x.dtype == torch.bfloat16:
+            return relu(bn(phase_deconv(x, deconv_phase_weights(deconv.weight))))
+        return self.deconv_layers(x)
 
     def forward(self, images, rays):
         """images [B,V,3,H,W], rays [B,V,L,3] -> (heatmaps [B,V,C,H/4,W/4], gpe_out [B,V,L,d] | None)."""
@@ -282,7 +332,7 @@ class TransFusion(nn.Module):
             out = self.global_encoder(seq, pos.permute(1, 2, 0, 3).reshape(tokens, b * v, d))
             out = out.reshape(tokens, b, v, d).permute(2, 0, 1, 3)
         x = out.permute(2, 0, 3, 1).reshape(b * v, d, n, n)  # [B*V, d, n, n]
-        heatmaps = self.final_layer(self.deconv_layers(x))
+        heatmaps = self.final_layer(self.head_forward(x))
         heatmaps = heatmaps.reshape(b, v, cfg.channels, heatmaps.shape[-2], heatmaps.shape[-1])
         return heatmaps, gpe_out
 

@@ -30,7 +30,10 @@ import torch
 from transfusion_pose import gpe as gpe_mod
 from transfusion_pose.crop import Crop
 from transfusion_pose.losses import symmetric_epipolar_target, transfusion_loss
-from transfusion_pose.model import TransFusion, TransFusionConfig, preprocess_crops
+from transfusion_pose.cpu import blas_core, resolve_precision
+from transfusion_pose.model import (TransFusion, TransFusionConfig, preprocess_crops,
+                                    set_attention_dropout)
+from transfusion_pose.precision import Bf16Compute
 from transfusion_pose.skeleton import UNION_JOINTS, UNION_TO_H36M
 from transfusion_pose.targets import HEATMAP_STRIDE, heatmap_targets, supervised_channels
 
@@ -221,10 +224,43 @@ class SampleCache:
             return {"views": views, "joints_3d": z["joints_3d"]}
 
 
+def reuse_schedule(slot, reuse, block):
+    """Global sample slot -> (sample index, pass). Slots come in windows of block*reuse: each
+    block of `block` rendered samples is shown `reuse` times, in a fresh order each pass, so a
+    sample is rendered once and reused (rendering is the data path's cost) but never twice in a
+    batch. reuse=1 is the identity (slot i -> sample i, pass 0)."""
+    if reuse <= 1:
+        return slot, 0
+    window, within = divmod(slot, block * reuse)
+    pass_, pos = divmod(within, block)
+    order = np.random.default_rng([window, pass_, 7]).permutation(block)
+    return window * block + int(order[pos]), pass_
+
+
+def photometric_jitter(image, rng):
+    """A reused crop seen anew: per-channel gain, brightness, gamma, sensor noise (uint8 BGR)."""
+    x = image.astype(np.float32) / 255.0
+    x = x ** rng.uniform(0.8, 1.25)
+    x = x * rng.uniform(0.85, 1.15, 3) + rng.uniform(-0.06, 0.06)
+    x = x + rng.normal(0.0, rng.uniform(0.0, 0.025), x.shape)
+    return np.clip(x * 255.0 + 0.5, 0, 255).astype(np.uint8)
+
+
+def reused_sample(cache, index, pass_):
+    """robust_sample, with the views photometrically re-jittered on passes after the first."""
+    sample = robust_sample(cache, index)
+    if pass_ == 0:
+        return sample
+    rng = np.random.default_rng([index, pass_, 11])
+    views = [dict(v, image=photometric_jitter(v["image"], rng)) for v in sample["views"]]
+    return dict(sample, views=views)
+
+
 class PairStream(torch.utils.data.IterableDataset):
-    """Batches from step `start_step` on: batch s holds samples s*B .. s*B+B-1 of the training
-    sampler, so the stream (and a resumed run's) is a pure function of (seed, step); with several
-    workers, worker w makes the batches s = w mod W (the DataLoader interleaves them in order)."""
+    """Batches from step `start_step` on: batch s holds slots s*B .. s*B+B-1 (reuse_schedule maps
+    a slot to a sample of the training sampler), so the stream (and a resumed run's) is a pure
+    function of (seed, step); with several workers, worker w makes the batches s = w mod W (the
+    DataLoader interleaves them in order)."""
 
     def __init__(self, args, start_step):
         super().__init__()
@@ -251,12 +287,20 @@ class PairStream(torch.utils.data.IterableDataset):
                                shift_jitter=a.shift_jitter)
         cache = SampleCache(a.sample_cache, sampler)
         supervised = supervised_channels(a.channels, a.supervise_all_channels)
+        reuse = getattr(a, "reuse", 1)
         step = self.start_step + wid
         while True:
-            batch = [make_example(sample_views(robust_sample(cache, step * a.batch_size + k)),
-                                  a.image_size, a.gpe_frame, supervised) for k in range(a.batch_size)]
+            batch = []
+            for k in range(a.batch_size):
+                index, pass_ = reuse_schedule(step * a.batch_size + k, reuse, REUSE_BLOCK)
+                batch.append(make_example(sample_views(reused_sample(cache, index, pass_)),
+                                          a.image_size, a.gpe_frame, supervised))
             yield collate(batch)
             step += nworkers
+
+
+# Samples per reuse block: a reused sample comes back ~REUSE_BLOCK samples later.
+REUSE_BLOCK = 512
 
 
 # Stand-in indices for samples the sampler cannot make (far beyond any step budget).
@@ -364,11 +408,14 @@ def atomic_save(obj, path):
     os.replace(tmp, path)  # a kill mid-write leaves the previous file intact
 
 
-def save_checkpoint(path, model, optimizer, scheduler, step, best, args, keep=3):
-    atomic_save({"step": step, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                 "scheduler": scheduler.state_dict(), "best": best,
-                 "config": model.config.to_dict(), "args": vars(args),
-                 "torch_rng": torch.get_rng_state()}, path)
+def save_checkpoint(path, model, optimizer, scheduler, step, best, args, keep=3, ema=None):
+    state = {"step": step, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+             "scheduler": scheduler.state_dict(), "best": best,
+             "config": model.config.to_dict(), "args": vars(args),
+             "torch_rng": torch.get_rng_state()}
+    if ema is not None:
+        state["ema"] = ema.model.state_dict()
+    atomic_save(state, path)
     ckpts = checkpoint_paths(os.path.dirname(path))
     for old in ckpts[:-keep]:
         os.remove(old)
@@ -436,6 +483,139 @@ def lr_jump_warning(saved_lr, new_lr, step, args):
 
 
 # ---------------------------------------------------------------------------------------------
+# One optimisation step, weight averaging, warm starts
+
+
+def train_step(model, compute, optimizer, b, args):
+    """Forward, loss (fp32), backward, Adam step on the fp32 master weights. `compute` is the
+    Bf16Compute of `model` for bf16, or None for fp32. Returns (loss, hm_loss, gpe_loss)."""
+    rays = b["rays"] if model.config.gpe == "geometry" else None
+    heatmaps, gpe_out = (compute or model)(b["images"], rays)
+    field = None
+    if gpe_out is not None:
+        # The target is frame invariant, so it always comes from the world rays.
+        field = symmetric_epipolar_target(b["rays_world"][:, 0], b["centres"][:, 0],
+                                          b["rays_world"][:, 1], b["centres"][:, 1], args.gamma)
+    loss, hm_loss, gpe_loss = transfusion_loss(heatmaps, b["target"], b["weight"], gpe_out,
+                                               field, args.gpe_loss_weight)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if compute is not None:
+        compute.grads_to_master()
+    optimizer.step()
+    return loss, hm_loss, gpe_loss
+
+
+class Ema:
+    """Exponential moving average of a model's weights (BN running statistics copied): a
+    constant-LR run that goes on across sessions gets the benefit of an LR decay without one."""
+
+    def __init__(self, model, decay):
+        if not 0.0 < decay < 1.0:
+            raise ValueError(f"ema: expected a decay in (0, 1), got {decay}")
+        import copy
+        self.decay = decay
+        self.model = copy.deepcopy(model).eval()
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+
+    @torch.no_grad()
+    def update(self, model):
+        for (_, e), (_, p) in zip(self.model.named_parameters(), model.named_parameters()):
+            e.lerp_(p.detach(), 1.0 - self.decay)
+        for (_, e), (_, b) in zip(self.model.named_buffers(), model.named_buffers()):
+            e.copy_(b)
+
+
+def init_state(path, config):
+    """Weights to start a run from: an exported TorchScript model (models/transfusion_pose.pt)
+    or a training checkpoint / best.pt. The architecture must match; dropout may differ."""
+    if not os.path.isfile(path):
+        raise ValueError(f"init-from: {path} does not exist")
+    import zipfile
+    scripted = zipfile.is_zipfile(path) and any(
+        n.endswith("/constants.pkl") for n in zipfile.ZipFile(path).namelist())
+    obj = None if scripted else torch.load(path, map_location="cpu")
+    if isinstance(obj, dict) and "model" in obj:
+        state, saved = obj["model"], obj.get("config", {})
+    else:
+        from transfusion_pose.export import load_eager_from_export
+        eager = load_eager_from_export(path)
+        state, saved = eager.state_dict(), eager.config.to_dict()
+    ignore = ("dropout", "attention")
+    mine = {k: v for k, v in config.to_dict().items() if k not in ignore}
+    theirs = {k: v for k, v in saved.items() if k not in ignore}
+    if theirs and theirs != mine:
+        diff = {k: (theirs.get(k), mine.get(k)) for k in mine if theirs.get(k) != mine.get(k)}
+        raise ValueError(f"init-from: {path} has another architecture (saved, this run): {diff}")
+    return state
+
+
+# ---------------------------------------------------------------------------------------------
+# Training benchmark (--benchmark N)
+
+
+def _time_steps(model, compute, optimizer, batches, args):
+    """Seconds per step and the share of it spent waiting for data, over the given batches."""
+    batches = iter(batches)
+    train_step(model, compute, optimizer, next(batches), args)  # warm-up: allocation, oneDNN JIT
+    wait = 0.0
+    n = 0
+    t0 = time.perf_counter()
+    while True:
+        t = time.perf_counter()
+        try:
+            b = next(batches)
+        except StopIteration:
+            break
+        wait += time.perf_counter() - t
+        train_step(model, compute, optimizer, b, args)
+        n += 1
+    total = time.perf_counter() - t0
+    return total / n, wait / total
+
+
+def benchmark(args, config):
+    """The old recipe (fp32, batch 4, dropout 0.1 on attention too, ConvTranspose, one fixed
+    batch: no data cost at all) against this run's recipe through its real data path (fresh
+    sample cache, --workers, --reuse), the same model size, in one process. Prints JSON last."""
+    import tempfile
+    n = args.benchmark
+    old_args = argparse.Namespace(**{**vars(args), "batch_size": 4})
+    old_model = TransFusion(dataclasses.replace(config, dropout=0.1)).train()
+    set_attention_dropout(old_model, 0.1)
+    sampler = make_sampler(args.seed, args.image_size)
+    supervised = supervised_channels(args.channels, args.supervise_all_channels)
+    fixed = collate([make_example(sample_views(robust_sample(SampleCache(None, sampler), i)),
+                                  args.image_size, args.gpe_frame, supervised) for i in range(4)])
+    opt = torch.optim.Adam(old_model.parameters(), lr=1e-4)
+    old_s, _ = _time_steps(old_model, None, opt, [fixed] * (n + 1), old_args)
+    del old_model, opt
+
+    model = TransFusion(config).train()
+    set_attention_dropout(model, args.attention_dropout)
+    compute = Bf16Compute(model) if args.precision == "bf16" else None
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    with tempfile.TemporaryDirectory(prefix="bench_samples_") as tmp:
+        stream_args = argparse.Namespace(**{**vars(args), "sample_cache": tmp})
+        loader = torch.utils.data.DataLoader(PairStream(stream_args, 0), batch_size=None,
+                                             num_workers=args.workers)
+        data = iter(loader)
+        next(data)  # the workers' start-up is not a training cost
+        new_s, wait = _time_steps(model, compute, opt, (next(data) for _ in range(n + 1)), args)
+        del data, loader
+    result = {"fp32_pairs_per_s": round(4 / old_s, 3),
+              "fast_pairs_per_s": round(args.batch_size / new_s, 3),
+              "ratio": round((args.batch_size / new_s) / (4 / old_s), 3),
+              "data_wait_pct": round(100 * wait, 2),
+              "precision": args.precision, "batch_size": args.batch_size,
+              "threads": args.threads, "workers": args.workers, "reuse": args.reuse,
+              "blas_core": blas_core(), "image_size": args.image_size, "steps": n}
+    print(json.dumps(result), flush=True)
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
 # Main
 
 
@@ -447,7 +627,29 @@ def build_parser():
     p.add_argument("--out", default=None, help="run directory (default runs/<variant>)")
     p.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in --out")
     p.add_argument("--steps", type=int, default=12000, help="step budget (LR decays are fractions of it)")
-    p.add_argument("--batch-size", type=int, default=4, help="view pairs per step")
+    p.add_argument("--batch-size", type=int, default=8,
+                   help="view pairs per step (throughput is flat from 4 to 16 on 2 cores)")
+    p.add_argument("--precision", choices=("auto", "bf16", "fp32"), default="auto",
+                   help="auto: bf16 compute with fp32 master weights where the CPU has AMX-BF16 "
+                        "or AVX512-BF16, else fp32 (one line says which and why)")
+    p.add_argument("--dropout", type=float, default=0.1, help="residual/FFN dropout (official 0.1)")
+    p.add_argument("--attention-dropout", type=float, default=0.0,
+                   help="dropout on the attention maps (official 0.1; 0 by default: its masks "
+                        "were 22%% of a 2-core training step)")
+    p.add_argument("--init-from", default=None,
+                   help="start a new run from these weights (an exported .pt such as "
+                        "models/transfusion_pose.pt, or a training checkpoint); ignored when "
+                        "--resume finds a checkpoint")
+    p.add_argument("--ema", type=float, default=0.0,
+                   help="exponential moving average of the weights (e.g. 0.999): validation, "
+                        "best.pt and the exports use the average (0: off)")
+    p.add_argument("--reuse", type=int, default=1,
+                   help="show each rendered sample this many times (photometrically re-jittered "
+                        "after the first), so rendering keeps up with training")
+    p.add_argument("--benchmark", type=int, default=0, metavar="N",
+                   help="time N steps of the old recipe (fp32, batch 4, all dropouts 0.1, "
+                        "ConvTranspose) and N of this one (its data path included), print one "
+                        "JSON line, exit")
     p.add_argument("--image-size", type=int, default=128, help="crop size (official 256)")
     p.add_argument("--lr", type=float, default=None,
                    help="base learning rate (default 1e-3); with --resume it replaces the "
@@ -514,8 +716,13 @@ def main(argv=None):
 
     config = TransFusionConfig(image_size=args.image_size, d_model=args.d_model, heads=args.heads,
                                layers=args.layers, ffn=args.ffn, channels=args.channels,
-                               fusion=variant["fusion"], gpe=variant["gpe"])
+                               fusion=variant["fusion"], gpe=variant["gpe"], dropout=args.dropout)
+    args.precision, precision_note = resolve_precision(args.precision)
+    print(f"train.py: precision {precision_note}; OpenBLAS core {blas_core()}", flush=True)
+    if args.benchmark > 0:
+        return benchmark(args, config)
     model = TransFusion(config)
+    set_attention_dropout(model, args.attention_dropout)
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr or DEFAULT_LR)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lr_lambda_factory(args.steps, args.decay_at, args.warmup_steps))
@@ -537,6 +744,13 @@ def main(argv=None):
                                   scheduler.base_lrs[0] * scheduler.lr_lambdas[0](step), step, args)
         if warning:
             print(warning, file=sys.stderr, flush=True)
+    elif args.init_from:
+        model.load_state_dict(init_state(args.init_from, config), strict=True)
+        print(f"initialised from {args.init_from}", flush=True)
+    ema = Ema(model, args.ema) if args.ema > 0 else None
+    if ema is not None and args.resume and checkpoint_paths(ckpt_dir) and "ema" in ck:
+        ema.model.load_state_dict(ck["ema"])
+    compute = Bf16Compute(model) if args.precision == "bf16" else None
     with open(os.path.join(args.out, "args.json"), "w") as f:
         json.dump(vars(args), f, indent=1)
     train_log = CsvLog(os.path.join(args.out, "train.csv"), TRAIN_FIELDS, step)
@@ -570,30 +784,22 @@ def main(argv=None):
 
     def checkpoint():
         save_checkpoint(os.path.join(ckpt_dir, f"step_{step:07d}.pt"), model, optimizer, scheduler,
-                        step, best, args)
+                        step, best, args, ema=ema)
 
     def export_latest():
         """model_latest.pt, carrying this step's validation where there was one (the card quotes
         it)."""
         nonlocal exported_step
-        export_model(model, args, os.path.join(args.out, "model_latest.pt"), step,
+        export_model(ema.model if ema else model, args, os.path.join(args.out, "model_latest.pt"), step,
                      validated[1] if validated[0] == step else {})
         exported_step = step
 
     while step < args.steps and stop["signal"] is None:
         b = next(data)
-        heatmaps, gpe_out = model(b["images"], b["rays"] if config.gpe == "geometry" else None)
-        field = None
-        if gpe_out is not None:
-            # The target is frame invariant, so it always comes from the world rays.
-            field = symmetric_epipolar_target(b["rays_world"][:, 0], b["centres"][:, 0],
-                                              b["rays_world"][:, 1], b["centres"][:, 1], args.gamma)
-        loss, hm_loss, gpe_loss = transfusion_loss(heatmaps, b["target"], b["weight"], gpe_out,
-                                                   field, args.gpe_loss_weight)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+        loss, hm_loss, gpe_loss = train_step(model, compute, optimizer, b, args)
         scheduler.step()
+        if ema is not None:
+            ema.update(model)
         step += 1
         pairs_since += args.batch_size
         bar.update(1)
@@ -609,17 +815,18 @@ def main(argv=None):
             bar.set_postfix(loss=f"{float(loss):.4f}", gpe=f"{float(gpe_loss):.4f}")
             t_log, pairs_since = now, 0
         if val is not None and (step % args.val_every == 0 or step == args.steps):
-            metrics = validate(model, val, args)
+            metrics = validate(ema.model if ema else model, val, args)
             validated = (step, metrics)
             val_log.write({"step": step, "time_s": round(elapsed_before + time.time() - t0, 1),
                            **{k: f"{v:.6f}" for k, v in metrics.items()}})
             bar.write(f"step {step}: " + " ".join(f"{k}={v:.4f}" for k, v in metrics.items()))
             if metrics["val_pck"] > best["val_pck"]:
                 best = {"val_pck": metrics["val_pck"], "step": step, **metrics}
-                atomic_save({"step": step, "model": model.state_dict(), "config": config.to_dict(),
+                shown = ema.model if ema else model
+                atomic_save({"step": step, "model": shown.state_dict(), "config": config.to_dict(),
                              "metrics": metrics, "args": vars(args)},
                             os.path.join(args.out, "best.pt"))
-                export_model(model, args, os.path.join(args.out, "model_best.pt"), step, metrics)
+                export_model(shown, args, os.path.join(args.out, "model_best.pt"), step, metrics)
             try:
                 from transfusion_pose.plots import plot_training
                 plot_training(args.out, os.path.join(args.out, "training.png"))

@@ -411,3 +411,71 @@ def test_count_flops_matches_bakeoff_budget():
     flops = count_flops(TransFusionConfig())
     assert flops == pytest.approx(2 * (18.46e9 + 2 * 3 * 256 * 64 * 64), rel=2e-3)
     assert count_flops(TransFusionConfig(image_size=128)) == pytest.approx(6.82e9, rel=5e-3)
+
+
+# ------------------------------------------------------------------ phase deconvolution, bf16
+def test_phase_deconv_equals_conv_transpose():
+    from transfusion_pose.model import deconv_phase_weights, phase_deconv
+    torch.manual_seed(0)
+    deconv = torch.nn.ConvTranspose2d(16, 12, 4, stride=2, padding=1, bias=False)
+    x = torch.randn(3, 16, 5, 5)
+    ref = deconv(x)
+    out = phase_deconv(x, deconv_phase_weights(deconv.weight))
+    assert out.shape == ref.shape == (3, 12, 10, 10)
+    assert torch.allclose(out, ref, atol=1e-5)
+
+
+def test_bf16_conv_transpose_trap_is_known():
+    """torch 1.13 (Debian 12): a bf16 ConvTranspose2d(k4, s2, p1) on 16x16 gives 8x8, silently.
+    If a torch update fixes it this test still passes; the guard below is what matters."""
+    deconv = torch.nn.ConvTranspose2d(8, 8, 4, stride=2, padding=1, bias=False)
+    fp32 = deconv(torch.randn(1, 8, 16, 16)).shape
+    assert fp32 == (1, 8, 32, 32)
+    bf16 = deconv.bfloat16()(torch.randn(1, 8, 16, 16).bfloat16()).shape
+    assert bf16 in ((1, 8, 32, 32), (1, 8, 8, 8))  # 8x8 is the trap
+
+
+def _no_bf16_conv_transpose(monkeypatch):
+    real = torch.nn.functional.conv_transpose2d
+
+    def guarded(x, *args, **kwargs):
+        if x.dtype == torch.bfloat16:
+            raise AssertionError("a bf16 path used ConvTranspose2d (wrong output size in torch 1.13)")
+        return real(x, *args, **kwargs)
+    monkeypatch.setattr(torch.nn.functional, "conv_transpose2d", guarded)
+
+
+def test_bf16_compute_matches_fp32_and_never_uses_conv_transpose(monkeypatch):
+    from transfusion_pose.precision import Bf16Compute
+    _no_bf16_conv_transpose(monkeypatch)
+    torch.manual_seed(0)
+    cfg = TransFusionConfig(image_size=32, d_model=32, heads=2, layers=1, ffn=64)
+    master = randomize_weights(TransFusion(cfg), 1)
+    compute = Bf16Compute(master)
+    images = torch.randn(2, 2, 3, 32, 32)
+    rays = torch.nn.functional.normalize(torch.randn(2, 2, cfg.tokens_per_view, 3), dim=-1)
+    compute.train(False)
+    with torch.no_grad():
+        ref, ref_gpe = master(images, rays)
+        out, gpe = compute(images, rays)
+    assert out.dtype == torch.float32 and out.shape == ref.shape == (2, 2, 20, 8, 8)
+    assert (out - ref).abs().max() <= 0.05 * ref.abs().max()
+    assert (gpe - ref_gpe).abs().max() <= 0.02 * ref_gpe.abs().max()
+    # training: fp32 gradients on every trainable master parameter, BN shared and fp32
+    compute.train(True)
+    heatmaps, gpe_out = compute(images, rays)
+    (heatmaps.pow(2).mean() + gpe_out.pow(2).mean()).backward()
+    compute.grads_to_master()
+    for name, p in master.named_parameters():
+        if p.requires_grad:
+            assert p.grad is not None and p.grad.dtype == torch.float32, name
+            assert torch.isfinite(p.grad).all(), name
+    assert compute.model.bn1 is master.bn1 and master.bn1.weight.dtype == torch.float32
+    assert compute.model.conv1.weight.dtype == torch.bfloat16
+    # a changed master weight reaches the compute copy on the next call
+    with torch.no_grad():
+        master.final_layer.bias.add_(1.0)
+    compute.train(False)
+    with torch.no_grad():
+        shifted, _ = compute(images, rays)
+    assert (shifted - out).mean().item() == pytest.approx(1.0, abs=0.05)

@@ -400,3 +400,91 @@ def test_resume_warns_when_the_lr_would_rise():
     assert warning and "1e-05 to 0.001" in warning and "[8000, 9200]" in warning
     assert train_mod.lr_jump_warning(1e-3, 1e-3 * lam(2500), 2500, args) is None
     assert train_mod.lr_jump_warning(1e-3, 1e-4, 2500, args) is None  # lowering is fine
+
+
+# ------------------------------------------------------------ data reuse, warm start, EMA, bf16
+def test_reuse_schedule_shows_each_sample_reuse_times_never_twice_in_a_pass():
+    assert [train_mod.reuse_schedule(i, 1, 8) for i in range(5)] == [(i, 0) for i in range(5)]
+    block, reuse = 8, 3
+    slots = [train_mod.reuse_schedule(i, reuse, block) for i in range(2 * block * reuse)]
+    for window in range(2):
+        chunk = slots[window * block * reuse:(window + 1) * block * reuse]
+        for p in range(reuse):
+            one_pass = chunk[p * block:(p + 1) * block]
+            assert sorted(i for i, _ in one_pass) == list(range(window * block, (window + 1) * block))
+            assert {q for _, q in one_pass} == {p}
+    # pure function of the slot (a resumed run gets the same stream)
+    assert train_mod.reuse_schedule(37, reuse, block) == slots[37]
+
+
+def test_photometric_jitter_changes_a_reused_view_only():
+    sampler = StubSampler(2, 32)
+    cache = train_mod.SampleCache(None, sampler)
+    first = train_mod.reused_sample(cache, 4, 0)
+    again = train_mod.reused_sample(cache, 4, 1)
+    assert np.array_equal(first["views"][0]["image"], sampler.sample(4)["views"][0]["image"])
+    a, b = first["views"][1]["image"], again["views"][1]["image"]
+    assert a.shape == b.shape and a.dtype == b.dtype == np.uint8 and not np.array_equal(a, b)
+    assert np.array_equal(first["views"][1]["joints_2d"], again["views"][1]["joints_2d"])
+
+
+def test_ema_moves_towards_the_weights():
+    from transfusion_pose.model import TransFusion, TransFusionConfig
+    model = TransFusion(TransFusionConfig(image_size=32, d_model=32, heads=2, layers=1, ffn=64))
+    ema = train_mod.Ema(model, 0.75)
+    before = ema.model.final_layer.bias.clone()
+    with torch.no_grad():
+        model.final_layer.bias.add_(4.0)
+    ema.update(model)
+    assert torch.allclose(ema.model.final_layer.bias, before + 1.0)  # 0.25 of the way
+    with pytest.raises(ValueError, match="ema"):
+        train_mod.Ema(model, 1.0)
+
+
+def test_init_from_an_export_and_a_checkpoint(tmp_path):
+    from transfusion_pose.export import export_torchscript
+    from transfusion_pose.model import TransFusion, TransFusionConfig, randomize_weights
+    cfg = TransFusionConfig(image_size=32, d_model=32, heads=2, layers=1, ffn=64)
+    model = randomize_weights(TransFusion(cfg), 3).eval()
+    path = str(tmp_path / "m.pt")
+    export_torchscript(model, cfg, path, gpe_frame="pair")
+    state = train_mod.init_state(path, TransFusionConfig(**{**cfg.to_dict(), "dropout": 0.0}))
+    assert all(torch.equal(state[k], v) for k, v in model.state_dict().items())
+    torch.save({"model": model.state_dict(), "config": cfg.to_dict()}, str(tmp_path / "c.pt"))
+    assert torch.equal(train_mod.init_state(str(tmp_path / "c.pt"), cfg)["conv1.weight"],
+                       model.conv1.weight)
+    with pytest.raises(ValueError, match="another architecture.*d_model"):
+        train_mod.init_state(path, TransFusionConfig(image_size=32, d_model=64, heads=2,
+                                                     layers=1, ffn=64))
+    with pytest.raises(ValueError, match="does not exist"):
+        train_mod.init_state(str(tmp_path / "nope.pt"), cfg)
+
+
+def test_tiny_bf16_run_with_ema_reuse_and_init(tmp_path, monkeypatch):
+    monkeypatch.setattr(train_mod, "make_sampler", lambda seed, size, **kw: StubSampler(seed, size))
+    first = str(tmp_path / "first")
+    assert train_mod.main(TINY + ["--out", first, "--steps", "1", "--val-every", "0",
+                                  "--cache-dir", str(tmp_path)]) == 0
+    out = str(tmp_path / "run")
+    assert train_mod.main(TINY + ["--out", out, "--steps", "2", "--val-every", "2",
+                                  "--precision", "bf16", "--ema", "0.5", "--reuse", "2",
+                                  "--init-from", os.path.join(first, "model_latest.pt"),
+                                  "--cache-dir", str(tmp_path)]) == 0
+    rows = list(csv.DictReader(open(os.path.join(out, "train.csv"))))
+    assert [int(r["step"]) for r in rows] == [1, 2] and all(np.isfinite(float(r["loss"])) for r in rows)
+    ck = train_mod.load_checkpoint(train_mod.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
+    assert "ema" in ck and ck["args"]["precision"] == "bf16"
+    assert all(v.dtype != torch.bfloat16 for v in ck["model"].values())  # fp32 master weights
+    from transfusion_pose.export import load_exported
+    assert load_exported(os.path.join(out, "model_latest.pt"))[1]["provenance"]["step"] == 2
+
+
+def test_benchmark_prints_one_json_line(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(train_mod, "make_sampler", lambda seed, size, **kw: StubSampler(seed, size))
+    assert train_mod.main(TINY + ["--out", str(tmp_path / "b"), "--benchmark", "2",
+                                  "--precision", "fp32"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("fp32_pairs_per_s", "fast_pairs_per_s", "ratio", "data_wait_pct"):
+        assert result[key] >= 0, key
+    assert result["ratio"] == pytest.approx(result["fast_pairs_per_s"] / result["fp32_pairs_per_s"],
+                                            rel=0.01)
