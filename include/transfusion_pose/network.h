@@ -28,10 +28,27 @@ struct NetworkMetadata {
 // Parses and validates metadata.json; throws std::runtime_error naming `source` and the key.
 NetworkMetadata parseNetworkMetadata(const std::string& json, const std::string& source);
 
+// Compute precision of the network. bf16 casts every weight and activation to bfloat16 (oneDNN
+// runs it on AMX / AVX512-BF16 units); the inputs and the heatmaps stay float32 at the interface.
+enum class Precision { kFloat32, kBFloat16 };
+
+// Whether this CPU computes bf16 natively ("AMX-BF16", "AVX512-BF16") or would emulate it.
+struct Bf16Support {
+  bool native = false;
+  std::string detail;
+};
+Bf16Support bf16Support();
+
+// "fp32" | "bf16" | "auto" (bf16 where bf16Support().native) -> Precision; throws
+// std::invalid_argument naming the value otherwise.
+Precision parsePrecision(const std::string& name);
+const char* precisionName(Precision precision);
+
 class Network {
  public:
   struct Options {
     int threads = 2;
+    Precision precision = Precision::kFloat32;  // the exact path (official parity)
     int warmup_runs = 3;  // the first TorchScript runs profile and allocate: 3-8x slower
     bool optimize_for_inference = true;  // freeze + oneDNN convs + BN folding, after loading
   };

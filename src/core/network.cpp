@@ -84,6 +84,35 @@ void configureThreads(int threads) {
 
 }  // namespace
 
+Bf16Support bf16Support() {
+  std::ifstream cpuinfo("/proc/cpuinfo");
+  std::string line;
+  while (std::getline(cpuinfo, line)) {
+    if (line.rfind("flags", 0) != 0) continue;
+    std::istringstream words(line.substr(line.find(':') + 1));
+    bool amx = false, avx512 = false;
+    for (std::string w; words >> w;) {
+      amx |= w == "amx_bf16";
+      avx512 |= w == "avx512_bf16";
+    }
+    if (amx) return {true, "AMX-BF16"};
+    if (avx512) return {true, "AVX512-BF16"};
+    break;
+  }
+  return {false, "this CPU has neither AMX-BF16 nor AVX512-BF16 (bf16 is emulated, slower than fp32)"};
+}
+
+Precision parsePrecision(const std::string& name) {
+  if (name == "fp32") return Precision::kFloat32;
+  if (name == "bf16") return Precision::kBFloat16;
+  if (name == "auto") return bf16Support().native ? Precision::kBFloat16 : Precision::kFloat32;
+  throw std::invalid_argument("precision: expected fp32, bf16 or auto, got '" + name + "'");
+}
+
+const char* precisionName(Precision precision) {
+  return precision == Precision::kBFloat16 ? "bf16" : "fp32";
+}
+
 NetworkMetadata parseNetworkMetadata(const std::string& json, const std::string& source) {
   nlohmann::json root;
   try {
@@ -164,10 +193,15 @@ struct Network::Impl {
   // preprocessing (ToTensor + Normalize), so inputs match bit for bit.
   std::array<std::array<float, 256>, 3> normalise_lut{};
   StageTimes times;
+  bool bf16 = false;
 
+  // float32 in and out; in bf16 the inputs are cast on the way in, the heatmaps on the way out.
   at::Tensor forward() {
     c10::InferenceMode guard;
-    return module.forward({images, rays}).toTensor();
+    if (!bf16) return module.forward({images, rays}).toTensor();
+    at::Tensor out =
+        module.forward({images.to(at::kBFloat16), rays.to(at::kBFloat16)}).toTensor();
+    return out.scalar_type() == at::kBFloat16 ? out.to(at::kFloat) : out;
   }
 
   void checkOutput(const at::Tensor& out) const {
@@ -216,6 +250,12 @@ Network::Network(const std::string& model_path, const Options& options)
     }
   }
   d.module.eval();
+  if (options.precision == Precision::kBFloat16) {
+    // Every parameter and buffer to bf16 before freezing, so oneDNN gets bf16 weights. The fast
+    // graph has no ConvTranspose2d (phase convolutions), which is wrong in bf16 in torch 1.13.
+    d.module.to(at::kBFloat16);
+    d.bf16 = true;
+  }
   if (options.optimize_for_inference) {
     try {
       d.module = torch::jit::optimize_for_inference(d.module);

@@ -114,6 +114,8 @@ class PairFusionNodelet : public nodelet::Nodelet {
   // Parameters (read once in onInit).
   std::string rig_path_, model_path_;
   int threads_ = 2, queue_size_ = 5;
+  std::string precision_name_;
+  Precision precision_ = Precision::kFloat32;
   bool approximate_sync_ = true, subpixel_ = false, use_roi_ = false, use_tf_ = true;
   double slop_ = 0.02, tf_timeout_ = 0.05, sync_check_period_ = 15.0;
   CropPolicyOptions crop_options_;
@@ -167,6 +169,16 @@ bool PairFusionNodelet::readParameters() {
     return false;
   }
   pnh.param("threads", threads_, 2);
+  pnh.param("precision", precision_name_, std::string(precisionName(Network::Options().precision)));
+  try {
+    precision_ = parsePrecision(precision_name_);
+  } catch (const std::exception& e) {
+    NODELET_FATAL("~%s", e.what());
+    return false;
+  }
+  if (precision_ == Precision::kBFloat16 && !bf16Support().native) {
+    NODELET_WARN("~precision: bf16 requested, but %s", bf16Support().detail.c_str());
+  }
   pnh.param("approximate_sync", approximate_sync_, true);
   pnh.param("queue_size", queue_size_, 5);
   pnh.param("slop", slop_, 0.02);
@@ -244,6 +256,7 @@ void PairFusionNodelet::onInit() {
   try {
     Network::Options options;
     options.threads = threads_;
+    options.precision = precision_;
     network_ = std::make_shared<Network>(model_path_, options);
     PairFusionOptions fusion_options;
     fusion_options.subpixel = subpixel_;
@@ -253,8 +266,9 @@ void PairFusionNodelet::onInit() {
     NODELET_FATAL("~model: %s", e.what());
     return;
   }
-  NODELET_INFO("loaded %s (%d px, gpe frame %s), %zu pair(s)", model_path_.c_str(),
-               fusion_->imageSize(), network_->metadata().gpe_frame.c_str(), pairs.size());
+  NODELET_INFO("loaded %s (%d px, gpe frame %s, %s), %zu pair(s)", model_path_.c_str(),
+               fusion_->imageSize(), network_->metadata().gpe_frame.c_str(),
+               precisionName(precision_), pairs.size());
 
   it_ = std::make_unique<image_transport::ImageTransport>(nh);
   tf_buffer_ = std::make_unique<tf2_ros::Buffer>();

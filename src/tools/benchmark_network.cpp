@@ -2,12 +2,16 @@
 // normalise, rays, inference, decode), against PyTorch eager on the same weights and inputs.
 //
 //   benchmark_network --model M.pt [--runs 10] [--threads 2] [--warmup 3] [--python
-//   /usr/bin/python3]
+//   /usr/bin/python3] [--precision auto|fp32|bf16] [--image-size N]
 //                     [--no-optimize] [--skip-eager] [--keep-inputs]
 //
-// The eager baseline is `python3 -m transfusion_pose.benchmark_eager` in a child process with the
-// same thread count and MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=4294967295 (the env equivalent
-// of keepLargeAllocationsResident()), fed the crops and rays this run produced.
+// The eager baselines are `python3 -m transfusion_pose.benchmark_eager` in child processes (fp32
+// with a correctly chosen OpenBLAS kernel, then bf16) with the same thread count and
+// MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=4294967295 (the env equivalent of
+// keepLargeAllocationsResident()), fed the crops and rays this run produced. --image-size times
+// the model's architecture and weights at another crop size (exported by the same module). The
+// last line is one JSON object (image_size, cpp_precision, cpp_ms, eager_fp32_ms, eager_bf16_ms,
+// ratio_vs_eager_fp32, ratio_vs_eager_bf16, gflop_per_pair, cpp_gflops, blas_core).
 #include <unistd.h>
 
 #include <algorithm>
@@ -38,6 +42,8 @@ namespace {
 struct Args {
   std::string model;
   std::string python = "/usr/bin/python3";
+  std::string precision = "auto";
+  int image_size = 0;  // 0: the model's
   int runs = 10;
   int threads = 2;
   int warmup = 3;
@@ -48,10 +54,13 @@ struct Args {
 
 void usage(std::ostream& os) {
   os << "usage: benchmark_network --model M.pt [--runs 10] [--threads 2] [--warmup 3]\n"
-        "                         [--python /usr/bin/python3] [--no-optimize] [--skip-eager]\n"
-        "                         [--keep-inputs]\n"
+        "                         [--python /usr/bin/python3] [--precision auto|fp32|bf16]\n"
+        "                         [--image-size N] [--no-optimize] [--skip-eager] [--keep-inputs]\n"
         "Times crop+normalise, rays, inference and decode of one pair of views (median/min over\n"
-        "--runs after --warmup) and compares with PyTorch eager on the same weights and inputs.\n";
+        "--runs after --warmup) and compares with PyTorch eager fp32 and bf16 on the same weights\n"
+        "and inputs. --precision: C++ network precision (auto: bf16 where the CPU has AMX-BF16 or\n"
+        "AVX512-BF16, default). --image-size: the same architecture and weights at that crop size.\n"
+        "The last line is one JSON object with the results.\n";
 }
 
 Args parseArgs(int argc, char** argv) {
@@ -88,6 +97,10 @@ Args parseArgs(int argc, char** argv) {
       a.warmup = positive(arg, value(i), 0);
     } else if (arg == "--python") {
       a.python = value(i);
+    } else if (arg == "--precision") {
+      a.precision = value(i);
+    } else if (arg == "--image-size") {
+      a.image_size = positive(arg, value(i), 8);
     } else if (arg == "--no-optimize") {
       a.optimize = false;
     } else if (arg == "--skip-eager") {
@@ -225,25 +238,113 @@ void printRow(const std::string& stage, const Summary& s) {
   std::printf("  %-16s median %9.3f ms   min %9.3f ms\n", stage.c_str(), s.median, s.min);
 }
 
+// The child-process environment and PYTHONPATH for `python3 -m transfusion_pose....`.
+std::string pythonPrefix() {
+  std::string pythonpath;
+  const fs::path src_dir = fs::path(TRANSFUSION_POSE_SOURCE_DIR) / "src";
+  if (fs::exists(src_dir / "transfusion_pose" / "benchmark_eager.py")) {
+    const char* old = std::getenv("PYTHONPATH");
+    pythonpath = "PYTHONPATH='" + src_dir.string() + (old ? std::string(":") + old : "") + "' ";
+  }
+  return pythonpath + "MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=4294967295 ";
+}
+
+// Eager timing of `model` on the inputs in `dir`, in one precision; empty JSON on failure.
+nlohmann::json runEager(const Args& args, const std::string& model, const fs::path& dir,
+                        const std::string& precision) {
+  const fs::path report = dir / ("eager_" + precision + ".json");
+  const std::string cmd = pythonPrefix() + "'" + args.python +
+                          "' -m transfusion_pose.benchmark_eager --model '" + model +
+                          "' --inputs '" + dir.string() + "' --threads " +
+                          std::to_string(args.threads) + " --runs " + std::to_string(args.runs) +
+                          " --warmup " + std::to_string(args.warmup) + " --precision " +
+                          precision + " --report '" + report.string() + "'";
+  std::fflush(stdout);
+  const int rc = std::system(cmd.c_str());
+  nlohmann::json eager;
+  std::ifstream report_in(report);
+  if (rc != 0 || !report_in) {
+    std::cerr << "benchmark_network: eager " << precision << " baseline failed (rc " << rc
+              << "): " << cmd << "\n";
+    return eager;
+  }
+  report_in >> eager;
+  return eager;
+}
+
+struct Parity {
+  double max_diff = 0, max_abs = 0;
+  int argmax_changed = 0;
+};
+
+Parity compare(const std::array<std::vector<float>, 2>& heatmaps, const std::vector<float>& other,
+               const NetworkMetadata& m) {
+  Parity p;
+  const size_t per_view = heatmaps[0].size();
+  const size_t hw = static_cast<size_t>(m.heatmapSize()) * m.heatmapSize();
+  for (int v = 0; v < 2; ++v) {
+    for (size_t i = 0; i < per_view; ++i) {
+      p.max_diff = std::max(p.max_diff, double(std::fabs(heatmaps[v][i] - other[v * per_view + i])));
+      p.max_abs = std::max(p.max_abs, double(std::fabs(other[v * per_view + i])));
+    }
+    for (int c = 0; c < m.channels; ++c) {
+      const float* a = heatmaps[v].data() + c * hw;
+      const float* b = other.data() + v * per_view + c * hw;
+      if (std::max_element(a, a + hw) - a != std::max_element(b, b + hw) - b) ++p.argmax_changed;
+    }
+  }
+  return p;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   transfusion_pose::keepLargeAllocationsResident();
   const Args args = parseArgs(argc, argv);
+  char tmpl[] = "/tmp/benchmark_network_XXXXXX";
+  if (!mkdtemp(tmpl)) {
+    std::cerr << "benchmark_network: cannot create a temporary directory\n";
+    return 1;
+  }
+  const fs::path dir(tmpl);
+  const auto cleanup = [&] {
+    std::error_code ec;
+    if (!args.keep_inputs) fs::remove_all(dir, ec);
+  };
+
+  std::string model = args.model;
+  if (args.image_size > 0) {
+    model = (dir / "model_resized.pt").string();
+    const std::string cmd = pythonPrefix() + "'" + args.python +
+                            "' -m transfusion_pose.benchmark_eager --export-at " +
+                            std::to_string(args.image_size) + " --source '" + args.model +
+                            "' --out '" + model + "' > /dev/null";
+    if (std::system(cmd.c_str()) != 0) {
+      std::cerr << "benchmark_network: exporting " << args.model << " at " << args.image_size
+                << " px failed: " << cmd << "\n";
+      cleanup();
+      return 1;
+    }
+  }
 
   Network::Options options;
   options.threads = args.threads;
   options.warmup_runs = args.warmup;
   options.optimize_for_inference = args.optimize;
-  const auto t_load = std::chrono::steady_clock::now();
   std::unique_ptr<Network> net;
+  double load_ms = 0;
   try {
-    net = std::make_unique<Network>(args.model, options);
+    options.precision = transfusion_pose::parsePrecision(args.precision);
+    const auto t_load = std::chrono::steady_clock::now();
+    net = std::make_unique<Network>(model, options);
+    load_ms = msSince(t_load);
   } catch (const std::exception& e) {
     std::cerr << "benchmark_network: " << e.what() << "\n";
+    cleanup();
     return 1;
   }
-  const double load_ms = msSince(t_load);
+  const char* cpp_precision = transfusion_pose::precisionName(options.precision);
+  const auto bf16 = transfusion_pose::bf16Support();
   const NetworkMetadata& m = net->metadata();
   const int size = m.image_size;
 
@@ -277,12 +378,15 @@ int main(int argc, char** argv) {
   }
   const Summary inf = summarise(t_inf);
 
-  std::printf("benchmark_network: %s\n", args.model.c_str());
+  std::printf("benchmark_network: %s%s\n", args.model.c_str(),
+              args.image_size > 0 ? (" at " + std::to_string(size) + " px").c_str() : "");
   std::printf("  image_size %d, channels %d, tokens/view %d, gpe_frame %s, fusion %s\n", size,
               m.channels, m.tokensPerView(), m.gpe_frame.c_str(), m.fusion ? "yes" : "no");
-  std::printf("  threads %d, optimize_for_inference %s, warm-up %d, runs %d, load %.0f ms\n",
-              args.threads, args.optimize ? "on" : "off", args.warmup, args.runs, load_ms);
-  std::printf("C++ (LibTorch) per pair of views:\n");
+  std::printf("  threads %d, precision %s (bf16 units: %s), optimize_for_inference %s,\n",
+              args.threads, cpp_precision, bf16.native ? bf16.detail.c_str() : "none",
+              args.optimize ? "on" : "off");
+  std::printf("  warm-up %d, runs %d, load %.0f ms\n", args.warmup, args.runs, load_ms);
+  std::printf("C++ (LibTorch, %s) per pair of views:\n", cpp_precision);
   printRow("crop (warp)", summarise(t_crop));
   printRow("normalise", summarise(t_norm));
   printRow("rays", summarise(t_rays));
@@ -290,84 +394,68 @@ int main(int argc, char** argv) {
   printRow("decode", summarise(t_dec));
   printRow("total", summarise(t_total));
 
-  if (args.skip_eager) return 0;
-
-  // Eager baseline on the same inputs in a child process.
-  char tmpl[] = "/tmp/benchmark_network_XXXXXX";
-  if (!mkdtemp(tmpl)) {
-    std::cerr << "benchmark_network: cannot create a temporary directory\n";
-    return 1;
+  nlohmann::json result = {{"image_size", size},          {"cpp_precision", cpp_precision},
+                           {"cpp_ms", inf.median},        {"eager_fp32_ms", nullptr},
+                           {"eager_bf16_ms", nullptr},    {"ratio_vs_eager_fp32", nullptr},
+                           {"ratio_vs_eager_bf16", nullptr}, {"gflop_per_pair", nullptr},
+                           {"cpp_gflops", nullptr},       {"blas_core", nullptr}};
+  if (args.skip_eager) {
+    std::printf("%s\n", result.dump().c_str());
+    cleanup();
+    return 0;
   }
-  const fs::path dir(tmpl);
+
   for (int v = 0; v < 2; ++v)
     cv::imwrite((dir / ("crop" + std::to_string(v) + ".png")).string(), crops[v]);
   if (!writeFloats(dir / "rays.bin", rays)) {
     std::cerr << "benchmark_network: cannot write inputs into " << dir << "\n";
+    cleanup();
     return 1;
   }
-  std::string pythonpath;
-  const fs::path src_dir = fs::path(TRANSFUSION_POSE_SOURCE_DIR) / "src";
-  if (fs::exists(src_dir / "transfusion_pose" / "benchmark_eager.py")) {
-    const char* old = std::getenv("PYTHONPATH");
-    pythonpath = "PYTHONPATH='" + src_dir.string() + (old ? std::string(":") + old : "") + "' ";
-  }
-  const fs::path report = dir / "eager.json";
-  const std::string cmd = pythonpath + "MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=4294967295 '" +
-                          args.python + "' -m transfusion_pose.benchmark_eager --model '" +
-                          args.model + "' --inputs '" + dir.string() + "' --threads " +
-                          std::to_string(args.threads) + " --runs " + std::to_string(args.runs) +
-                          " --warmup " + std::to_string(args.warmup) + " --report '" +
-                          report.string() + "'";
-  std::fflush(stdout);
-  const int rc = std::system(cmd.c_str());
-  nlohmann::json eager;
-  std::ifstream report_in(report);
-  if (rc != 0 || !report_in) {
-    std::cerr << "benchmark_network: eager baseline failed (rc " << rc << "): " << cmd << "\n";
-    return 1;
-  }
-  report_in >> eager;
-  const std::vector<float> eager_hm = transfusion_pose::readRawFloats(dir / "eager_heatmaps.bin");
+  int status = 0;
   const size_t per_view = heatmaps[0].size();
-  if (eager_hm.size() != 2 * per_view) {
-    std::cerr << "benchmark_network: eager heatmaps have " << eager_hm.size()
-              << " floats, expected " << 2 * per_view << "\n";
-    return 1;
-  }
-  double max_diff = 0, max_abs = 0;
-  int argmax_changed = 0;
-  const size_t hw = static_cast<size_t>(m.heatmapSize()) * m.heatmapSize();
-  for (int v = 0; v < 2; ++v) {
-    for (size_t i = 0; i < per_view; ++i) {
-      max_diff = std::max(max_diff, double(std::fabs(heatmaps[v][i] - eager_hm[v * per_view + i])));
-      max_abs = std::max(max_abs, double(std::fabs(eager_hm[v * per_view + i])));
+  for (const std::string precision : {"fp32", "bf16"}) {
+    const nlohmann::json eager = runEager(args, model, dir, precision);
+    if (eager.empty()) {
+      status = 1;
+      continue;
     }
-    for (int c = 0; c < m.channels; ++c) {
-      const float* a = heatmaps[v].data() + c * hw;
-      const float* b = eager_hm.data() + v * per_view + c * hw;
-      if (std::max_element(a, a + hw) - a != std::max_element(b, b + hw) - b) ++argmax_changed;
+    const std::vector<float> eager_hm =
+        transfusion_pose::readRawFloats(dir / "eager_heatmaps.bin");
+    if (eager_hm.size() != 2 * per_view) {
+      std::cerr << "benchmark_network: eager heatmaps have " << eager_hm.size()
+                << " floats, expected " << 2 * per_view << "\n";
+      status = 1;
+      continue;
     }
+    const double flops = eager.value("flops", 0.0);
+    const double eager_med = eager.value("inference_ms_median", 0.0);
+    const Parity p = compare(heatmaps, eager_hm, m);
+    std::printf("PyTorch eager %s (%s, attention %s, OpenBLAS %s) per pair of views:\n",
+                precision.c_str(), args.python.c_str(),
+                eager.value("attention", std::string("?")).c_str(),
+                eager.value("blas_core", std::string("?")).c_str());
+    std::printf("  %-16s median %9.3f ms   min %9.3f ms\n", "preprocess",
+                eager.value("preprocess_ms_median", 0.0), eager.value("preprocess_ms_min", 0.0));
+    std::printf("  %-16s median %9.3f ms   min %9.3f ms\n", "inference", eager_med,
+                eager.value("inference_ms_min", 0.0));
+    std::printf("  compute: %.2f GFLOP per pair -> C++ %.1f GFLOP/s, eager %.1f GFLOP/s\n",
+                flops / 1e9, flops / (inf.median * 1e-3) / 1e9, flops / (eager_med * 1e-3) / 1e9);
+    std::printf("  speed-up (eager %s / C++ %s inference, medians): %.2fx\n", precision.c_str(),
+                cpp_precision, eager_med / inf.median);
+    std::printf(
+        "  parity C++ %s vs eager %s: max abs diff %.3g (heatmap |max| %.3g), argmax %s (%d of "
+        "%d channels differ)\n",
+        cpp_precision, precision.c_str(), p.max_diff, p.max_abs,
+        p.argmax_changed == 0 ? "unchanged" : "CHANGED", p.argmax_changed, 2 * m.channels);
+    result["eager_" + precision + "_ms"] = eager_med;
+    result["ratio_vs_eager_" + precision] = eager_med / inf.median;
+    result["gflop_per_pair"] = flops / 1e9;
+    result["cpp_gflops"] = flops / (inf.median * 1e-3) / 1e9;
+    if (precision == "fp32") result["blas_core"] = eager.value("blas_core", std::string("?"));
   }
-  const double flops = eager.value("flops", 0.0);
-  const double eager_med = eager.value("inference_ms_median", 0.0);
-  std::printf("PyTorch eager (%s, attention %s) per pair of views:\n", args.python.c_str(),
-              eager.value("attention", std::string("?")).c_str());
-  std::printf("  %-16s median %9.3f ms   min %9.3f ms\n", "preprocess",
-              eager.value("preprocess_ms_median", 0.0), eager.value("preprocess_ms_min", 0.0));
-  std::printf("  %-16s median %9.3f ms   min %9.3f ms\n", "inference", eager_med,
-              eager.value("inference_ms_min", 0.0));
-  std::printf("Compute: %.2f GFLOP per pair -> C++ %.1f GFLOP/s, eager %.1f GFLOP/s\n", flops / 1e9,
-              flops / (inf.median * 1e-3) / 1e9, flops / (eager_med * 1e-3) / 1e9);
-  std::printf("Speed-up (eager / C++ inference, medians): %.2fx\n", eager_med / inf.median);
-  std::printf(
-      "Parity: max abs diff %.3g (heatmap |max| %.3g), argmax %s (%d of %d channels differ)\n",
-      max_diff, max_abs, argmax_changed == 0 ? "unchanged" : "CHANGED", argmax_changed,
-      2 * m.channels);
-  if (!args.keep_inputs) {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  } else {
-    std::printf("inputs kept in %s\n", dir.c_str());
-  }
-  return 0;
+  if (args.keep_inputs) std::printf("inputs kept in %s\n", dir.c_str());
+  std::printf("%s\n", result.dump().c_str());
+  cleanup();
+  return status;
 }

@@ -35,6 +35,7 @@ const char* kUsage =
     "usage: offline_pipeline --rig RIG.yaml --frames DIR --model M.pt --out OUT.json\n"
     "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
     "                        [--subpixel] [--view-rule weighted|official] [--limit N]\n"
+    "                        [--precision fp32|bf16|auto]\n"
     "\n"
     "Runs pair fusion + triangulation on DIR/<camera name>/<frame id>.{png,jpg} for every camera\n"
     "of the rig and writes OUT.json (world_frame, joint_names, frames[id, joints_3d (m),\n"
@@ -48,12 +49,15 @@ const char* kUsage =
     "                 feedback (default): from the previous frame's triangulated root, full frame\n"
     "                 when there is none; full: always the full-frame square\n"
     "  --threads N    torch intra-op threads (default 2)\n"
+    "  --precision P  network precision: fp32 (default, the exact path), bf16 (AMX/AVX512-BF16;\n"
+    "                 emulated and slow elsewhere), auto (bf16 where the CPU has it)\n"
     "  --subpixel     quadratic heatmap peak refinement (off in the official decoding)\n"
     "  --view-rule R  triangulation view rule (default weighted)\n"
     "  --limit N      process at most N frames\n";
 
 struct Args {
   std::string rig, frames, model, out, gt, crop = "feedback", view_rule = "weighted";
+  std::string precision = tp::precisionName(tp::Network::Options().precision);
   int threads = 2;
   int limit = -1;
   bool subpixel = false;
@@ -107,6 +111,8 @@ Args parseArgs(int argc, char** argv) {
       args.threads = parseInt(flag, value);
     else if (flag == "--limit")
       args.limit = parseInt(flag, value);
+    else if (flag == "--precision")
+      args.precision = value;
     else
       usageError("unknown argument '" + flag + "'");
   }
@@ -120,6 +126,11 @@ Args parseArgs(int argc, char** argv) {
   if (args.view_rule != "weighted" && args.view_rule != "official")
     usageError("--view-rule: expected weighted or official, got '" + args.view_rule + "'");
   if (args.threads < 1) usageError("--threads: must be >= 1");
+  try {
+    tp::parsePrecision(args.precision);
+  } catch (const std::exception& e) {
+    usageError(std::string("--") + e.what());
+  }
   return args;
 }
 
@@ -186,6 +197,9 @@ int main(int argc, char** argv) {
 
     tp::Network::Options net_options;
     net_options.threads = args.threads;
+    net_options.precision = tp::parsePrecision(args.precision);
+    if (net_options.precision == tp::Precision::kBFloat16 && !tp::bf16Support().native)
+      std::cerr << "offline_pipeline: --precision bf16: " << tp::bf16Support().detail << "\n";
     auto network = std::make_shared<tp::Network>(args.model, net_options);
     const int image_size = network->metadata().image_size;
 

@@ -16,6 +16,10 @@ import statistics
 import sys
 import time
 
+if __name__ == "__main__":  # before numpy/torch load OpenBLAS: a fair fp32 baseline
+    from transfusion_pose.cpu import reexec_with_fast_blas
+    reexec_with_fast_blas(["-m", "transfusion_pose.benchmark_eager"] + sys.argv[1:])
+
 import cv2
 import numpy as np
 import torch
@@ -91,7 +95,7 @@ def write_fixture(directory, image_size, seed, attention="mha", channels=20, gra
     eager = load_eager_from_export(model_path)
     with torch.inference_mode():
         heatmaps, _ = eager(preprocess_crops(crops)[None], torch.from_numpy(rays)[None])
-    heatmaps = heatmaps[0].numpy().astype(np.float32)
+    heatmaps = heatmaps[0].float().numpy().astype(np.float32)
     heatmaps.tofile(os.path.join(directory, EAGER_HEATMAPS_FILE))
     info = {"model": MODEL_FILE, "graph": graph, "image_size": image_size, "channels": config.channels,
             "heatmap_size": config.heatmap_size, "tokens_per_view": config.tokens_per_view,
@@ -103,10 +107,29 @@ def write_fixture(directory, image_size, seed, attention="mha", channels=20, gra
     return info
 
 
-def time_eager(model_path, inputs_dir, threads, runs, warmup, attention="mha"):
+def export_at_size(model_path, image_size, out_path):
+    """The same architecture and weights at another crop size (the frozen sine PE regenerated),
+    for timing a 128-px model's network at 256 px."""
+    _, metadata = load_exported(model_path)
+    eager = load_eager_from_export(model_path)
+    config = TransFusionConfig.from_dict({**metadata["config"], "image_size": image_size})
+    model = TransFusion(config)
+    state = {k: v for k, v in eager.state_dict().items() if k != "pos_embedding"}
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    if missing != ["pos_embedding"] or unexpected:
+        raise ValueError(f"export-at: {model_path}: weights do not fit ({missing}, {unexpected})")
+    provenance = {"resized_from": os.path.abspath(model_path), "for": "benchmark only"}
+    return export_torchscript(model.eval(), config, out_path, gpe_frame=metadata["gpe_frame"],
+                              provenance=provenance)
+
+
+def time_eager(model_path, inputs_dir, threads, runs, warmup, attention="mha", precision="fp32"):
+    from transfusion_pose.cpu import blas_core
     torch.set_num_threads(threads)
     _, metadata = load_exported(model_path)
     eager = load_eager_from_export(model_path)
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    eager.to(dtype)  # bf16: the deconvolution runs as phase convolutions (model.head_forward)
     if attention != "as-exported":
         for layer in eager.global_encoder.layers:
             layer.attention = attention
@@ -118,18 +141,19 @@ def time_eager(model_path, inputs_dir, threads, runs, warmup, attention="mha"):
     with torch.inference_mode():
         for i in tqdm(range(warmup + runs), desc="eager", file=sys.stderr, leave=False):
             t0 = time.perf_counter()
-            images = preprocess_crops(crops)[None]
+            images = preprocess_crops(crops)[None].to(dtype)
             t1 = time.perf_counter()
-            heatmaps, _ = eager(images, rays_t)
+            heatmaps, _ = eager(images, rays_t.to(dtype))
             t2 = time.perf_counter()
             if i >= warmup:
                 pre_ms.append((t1 - t0) * 1e3)
                 inf_ms.append((t2 - t1) * 1e3)
-    heatmaps = heatmaps[0].numpy().astype(np.float32)
+    heatmaps = heatmaps[0].float().numpy().astype(np.float32)
     heatmaps.tofile(os.path.join(inputs_dir, EAGER_HEATMAPS_FILE))
     flops = count_flops(config)
     med = statistics.median(inf_ms)
     return {"threads": threads, "runs": runs, "warmup": warmup, "attention": config.attention,
+            "precision": precision, "blas_core": blas_core(),
             "image_size": config.image_size, "gpe_frame": metadata["gpe_frame"],
             "preprocess_ms_median": statistics.median(pre_ms), "preprocess_ms_min": min(pre_ms),
             "inference_ms_median": med, "inference_ms_min": min(inf_ms),
@@ -143,6 +167,12 @@ def main(argv=None):
     mode = parser.add_mutually_exclusive_group(required=True)
     mode.add_argument("--write-fixture", metavar="DIR", help="write a parity fixture into DIR")
     mode.add_argument("--model", help="exported model to time in eager mode")
+    mode.add_argument("--export-at", type=int, metavar="SIZE",
+                      help="write --source's architecture and weights at crop SIZE to --out")
+    parser.add_argument("--source", help="exported model to resize (--export-at)")
+    parser.add_argument("--out", help="output model path (--export-at)")
+    parser.add_argument("--precision", choices=("fp32", "bf16"), default="fp32",
+                        help="eager precision (--model; default fp32)")
     parser.add_argument("--inputs", help="directory with crop0.png, crop1.png, rays.bin (--model)")
     parser.add_argument("--image-size", type=int, default=64, help="fixture crop size (default 64)")
     parser.add_argument("--channels", type=int, default=20, help="fixture heatmap channels")
@@ -163,12 +193,17 @@ def main(argv=None):
                                  args.channels, args.graph)
             print(json.dumps(info))
             return 0
+        if args.export_at:
+            if not args.source or not args.out:
+                parser.error("--export-at needs --source and --out")
+            print(json.dumps(export_at_size(args.source, args.export_at, args.out)["config"]))
+            return 0
         if not args.inputs:
             parser.error("--inputs: required with --model")
         if args.threads <= 0 or args.runs <= 0 or args.warmup < 0:
             parser.error("--threads/--runs must be positive, --warmup non-negative")
         report = time_eager(args.model, args.inputs, args.threads, args.runs, args.warmup,
-                            args.attention)
+                            args.attention, args.precision)
     except ValueError as exc:
         print(f"benchmark_eager: error: {exc}", file=sys.stderr)
         return 2

@@ -255,11 +255,12 @@ def pooled(files, prefixes):
     return {"joint_names": list(JOINTS), "frames": frames}
 
 
-def run_pipeline(binary, bench_dir, model, out_json, crop="gt", threads=2, timeout=None):
+def run_pipeline(binary, bench_dir, model, out_json, crop="gt", threads=2, timeout=None,
+                 precision="fp32"):
     """Run offline_pipeline; -> (the JSON summary line it prints, wall seconds)."""
     cmd = [binary, "--rig", os.path.join(bench_dir, "rig.yaml"), "--frames", bench_dir,
            "--model", model, "--out", out_json, "--gt", os.path.join(bench_dir, "gt.json"),
-           "--crop", crop, "--threads", str(threads)]
+           "--crop", crop, "--threads", str(threads), "--precision", precision]
     print("+ " + " ".join(cmd), flush=True)
     t0 = time.time()
     res = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -278,10 +279,11 @@ def run_pipeline(binary, bench_dir, model, out_json, crop="gt", threads=2, timeo
     return summary, wall
 
 
-def benchmark_speed(binary, model, threads=2):
-    """pairs/s from `benchmark_network --model` (its last JSON line), or None."""
+def benchmark_speed(binary, model, threads=2, precision="fp32"):
+    """The last JSON line of `benchmark_network --model` (cpp_ms, eager_*_ms, ratios), or None."""
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-    res = subprocess.run([binary, "--model", model, "--threads", str(threads)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    res = subprocess.run([binary, "--model", model, "--threads", str(threads), "--precision",
+                          precision], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, env=env)
     if res.returncode != 0:
         print(f"benchmark_network failed: {res.stderr[-500:]}", file=sys.stderr)
@@ -338,11 +340,12 @@ def run_or_reuse(pipeline, part, model, out_json, args):
     the same model file on the same part stands in for it. -> (summary, wall seconds or None)."""
     key = {"model": os.path.abspath(model), "model_bytes": os.path.getsize(model),
            "model_mtime": os.path.getmtime(model), "part": os.path.abspath(part),
-           "crop": args.crop}
+           "crop": args.crop, "precision": args.precision}
     record = reused_run(out_json, key) if args.reuse else None
     if record is not None:
         return record["summary"], record["wall_s"]
-    summary, seconds = run_pipeline(pipeline, part, model, out_json, args.crop, args.threads)
+    summary, seconds = run_pipeline(pipeline, part, model, out_json, args.crop, args.threads,
+                                    precision=args.precision)
     with open(out_json + ".run", "w") as f:
         json.dump({"key": key, "summary": summary, "wall_s": seconds}, f)
     return summary, seconds
@@ -380,6 +383,8 @@ def build_parser():
                    help="benchmark_network binary for speed (default: next to the pipeline)")
     p.add_argument("--speed", action="store_true", help="also measure pairs/s with benchmark_network")
     p.add_argument("--threads", type=int, default=2, help="inference threads (pipeline, benchmark)")
+    p.add_argument("--precision", choices=("fp32", "bf16", "auto"), default="fp32",
+                   help="network precision of the C++ runs (default fp32, the exact path)")
     p.add_argument("--out", default=os.path.join(REPO, "runs", "eval"))
     return p
 
@@ -413,6 +418,7 @@ def main(argv=None):
         metrics = evaluate_poses(pooled(preds, names), pooled(gts, names), jdr_threshold(size))
         metrics.update({"model": os.path.abspath(model), "pipeline_summaries": summaries,
                         "pipeline_wall_s": None if wall is None else round(wall, 2), "crop": args.crop,
+                        "precision": args.precision,
                         "gpe_frame": meta.get("gpe_frame"), "fusion": meta.get("fusion"),
                         "provenance": meta.get("provenance")})
         results.setdefault(bench, {})[label] = metrics
@@ -420,7 +426,7 @@ def main(argv=None):
     if args.speed:
         binary = find_binary(args.benchmark_network, BENCHMARK_NETWORK_CANDIDATES, "benchmark_network")
         for label, model in zip(labels, args.models):
-            speed[label] = benchmark_speed(binary, model, args.threads)
+            speed[label] = benchmark_speed(binary, model, args.threads, args.precision)
     table = markdown_table(results)
     report = {"results": results, "speed": speed, "crop": args.crop, "parts": args.parts,
               "frames_per_part": args.frames,

@@ -152,6 +152,51 @@ TEST_F(NetworkParity, ReferenceGraphMatchesEager) {
   expectParity("reference", options);
 }
 
+// bf16 casts every weight and activation: not the exact path, but close to it. It runs on any
+// CPU (emulated where there are no AMX / AVX512-BF16 units), so the maths is tested everywhere.
+TEST_F(NetworkParity, Bf16IsCloseToEagerFp32) {
+  Network::Options options;
+  options.precision = transfusion_pose::Precision::kBFloat16;
+  options.warmup_runs = 1;
+  const fs::path dir = dir_ / "fast";
+  Network net((dir / "model.pt").string(), options);
+  std::array<cv::Mat, 2> crops, rays;
+  const std::vector<float> ray_data = transfusion_pose::readRawFloats(dir / "rays.bin");
+  for (int v = 0; v < 2; ++v) {
+    crops[v] = cv::imread((dir / ("crop" + std::to_string(v) + ".png")).string(), cv::IMREAD_COLOR);
+    rays[v] = cv::Mat(64, 3, CV_32FC1, const_cast<float*>(ray_data.data()) + v * 64 * 3).clone();
+  }
+  const std::vector<float> eager = transfusion_pose::readRawFloats(dir / "eager_heatmaps.bin");
+  std::array<std::vector<float>, 2> heatmaps;
+  net.run(crops, rays, heatmaps);
+  double max_diff = 0.0, max_abs = 0.0;
+  const size_t per_view = 20u * 16 * 16;
+  for (int v = 0; v < 2; ++v) {
+    ASSERT_EQ(heatmaps[v].size(), per_view);  // float32 at the interface, full 16x16 size
+    for (size_t i = 0; i < per_view; ++i) {
+      max_diff = std::max(max_diff, std::fabs(double(heatmaps[v][i]) - eager[v * per_view + i]));
+      max_abs = std::max(max_abs, std::fabs(double(eager[v * per_view + i])));
+    }
+  }
+  std::cout << "[ parity   ] bf16 vs eager fp32: max abs diff " << max_diff << " (|max| "
+            << max_abs << ")\n";
+  EXPECT_GT(max_diff, 0.0);  // it really ran in bf16
+  EXPECT_LE(max_diff, 0.05 * max_abs);
+}
+
+TEST(NetworkPrecision, ParsesNamesAndReportsTheCpu) {
+  using transfusion_pose::parsePrecision;
+  using transfusion_pose::Precision;
+  EXPECT_EQ(parsePrecision("fp32"), Precision::kFloat32);
+  EXPECT_EQ(parsePrecision("bf16"), Precision::kBFloat16);
+  const auto support = transfusion_pose::bf16Support();
+  EXPECT_EQ(parsePrecision("auto"), support.native ? Precision::kBFloat16 : Precision::kFloat32);
+  EXPECT_FALSE(support.detail.empty());
+  EXPECT_THROW(parsePrecision("fp16"), std::invalid_argument);
+  EXPECT_STREQ(transfusion_pose::precisionName(Precision::kBFloat16), "bf16");
+  EXPECT_EQ(Network::Options().precision, Precision::kFloat32);  // the exact path by default
+}
+
 TEST_F(NetworkParity, RejectsWrongInputs) {
   Network::Options options;
   options.warmup_runs = 1;
