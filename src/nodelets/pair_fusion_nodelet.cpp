@@ -526,7 +526,8 @@ void PairFusionNodelet::process(Pair& pair, const ImageConstPtr images[2],
     std::lock_guard<std::mutex> lock(stats_mutex_);
     pair.inference_ms.add(fusion_->lastStageTimes().inference_ms);
     pair.total_ms.add((ros::WallTime::now() - start).toSec() * 1e3);
-    pair.latency_ms.add((ros::Time::now() - images[0]->header.stamp).toSec() * 1e3);
+    // In seconds: a Time difference beyond 2^31 s (a bogus stamp) would throw.
+    pair.latency_ms.add((ros::Time::now().toSec() - images[0]->header.stamp.toSec()) * 1e3);
   }
   for (int v = 0; v < 2; ++v) {
     Camera& camera = *cameras_[pair.cam[v]];

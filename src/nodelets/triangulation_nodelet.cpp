@@ -14,6 +14,7 @@
 #include <visualization_msgs/MarkerArray.h>
 
 #include <algorithm>
+#include <atomic>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -55,6 +56,17 @@ class TriangulationNodelet : public nodelet::Nodelet {
   void onKeypoints(size_t camera, const Keypoints2DConstPtr& msg);
   void onCameraInfo(size_t camera, const sensor_msgs::CameraInfoConstPtr& msg);
   void onTimer();
+  // Runs a callback body; an exception is counted and logged (throttled), never let out to the
+  // manager, where it would abort every nodelet of the process.
+  template <typename F>
+  void guarded(const std::string& what, F&& body) {
+    try {
+      body();
+    } catch (const std::exception& e) {
+      ++callback_errors_;
+      NODELET_ERROR_THROTTLE(5.0, "%s: %s (counted in the diagnostics)", what.c_str(), e.what());
+    }
+  }
   void reset(const std::string& why);
   bool complete(const Group& group, const ros::WallTime& now) const;
   // Publishes (or drops, with fewer than min_views) every group up to and including `last`.
@@ -84,6 +96,7 @@ class TriangulationNodelet : public nodelet::Nodelet {
 
   std::mutex mutex_;  // everything below
   std::map<ros::Time, Group> groups_;
+  std::atomic<uint64_t> callback_errors_{0};
   ros::Time newest_seen_, last_published_, last_now_;
   bool delete_all_ = true;  // DELETEALL leads the next MarkerArray (start, reset)
   bool heard_any_ = false;
@@ -201,14 +214,18 @@ void TriangulationNodelet::onInit() {
     Camera& camera = *cameras_[c];
     camera.keypoints_sub = nh.subscribe<Keypoints2D>(
         camera.keypoints_topic, 10,
-        [this, c](const Keypoints2DConstPtr& msg) { onKeypoints(c, msg); });
+        [this, c](const Keypoints2DConstPtr& msg) {
+          guarded("keypoints " + cameras_[c]->keypoints_topic, [&] { onKeypoints(c, msg); });
+        });
     if (intrinsics_source_ == "camera_info")
       camera.info_sub = nh.subscribe<sensor_msgs::CameraInfo>(
           camera.rig.camera_info_topic, 1,
           [this, c](const sensor_msgs::CameraInfoConstPtr& msg) { onCameraInfo(c, msg); });
   }
   timer_ = nh.createWallTimer(ros::WallDuration(std::min(0.02, max_wait_ / 2)),
-                              [this](const ros::WallTimerEvent&) { onTimer(); });
+                              [this](const ros::WallTimerEvent&) {
+                                guarded("timer", [this] { onTimer(); });
+                              });
   diagnostics_timer_ = nh.createWallTimer(
       ros::WallDuration(1.0), [this](const ros::WallTimerEvent&) { updater_->force_update(); });
   NODELET_INFO("triangulating %zu cameras of %s in frame %s, body id %s", cameras_.size(),
@@ -222,6 +239,8 @@ void TriangulationNodelet::reset(const std::string& why) {
   last_published_ = ros::Time();
   delete_all_ = true;
   ++resets_;
+  latency_ms_.reset();  // statistics of the new timeline only (a bag loop, a clock jump)
+  views_used_.reset();
 }
 
 void TriangulationNodelet::onCameraInfo(size_t c, const sensor_msgs::CameraInfoConstPtr& msg) {
@@ -257,17 +276,27 @@ void TriangulationNodelet::onKeypoints(size_t c, const Keypoints2DConstPtr& msg)
     return;
   }
   const ros::Time stamp = msg->header.stamp;
-  if (!newest_seen_.isZero() && stamp + ros::Duration(backwards_tolerance_) < newest_seen_)
+  // Stamp arithmetic in seconds (double): ros::Time +- ros::Duration throws out of the callback
+  // (and aborts the manager) for stamps near 0 or near the 32-bit end.
+  const double t = stamp.toSec();
+  if (stamp.isZero()) {
+    ++camera.rejected;
+    NODELET_ERROR_THROTTLE(5.0, "%s: header.stamp is zero (unset by the driver?); dropped",
+                           camera.keypoints_topic.c_str());
+    return;
+  }
+  if (!newest_seen_.isZero() && t + backwards_tolerance_ < newest_seen_.toSec())
     reset("stamps went back from " + std::to_string(newest_seen_.toSec()) + " to " +
-          std::to_string(stamp.toSec()) + " s on " + camera.keypoints_topic + " (bag loop?)");
+          std::to_string(t) + " s on " + camera.keypoints_topic + " (bag loop?)");
   if (newest_seen_.isZero() || stamp > newest_seen_) newest_seen_ = stamp;
-  if (!last_published_.isZero() && stamp <= last_published_ + ros::Duration(max_sync_diff_)) {
+  if (!last_published_.isZero() && t <= last_published_.toSec() + max_sync_diff_) {
     ++late_;  // its instant was already published without it
     return;
   }
   // The group within max_sync_diff of this stamp, else a new one.
-  auto it = groups_.lower_bound(stamp - ros::Duration(max_sync_diff_));
-  if (it == groups_.end() || it->first > stamp + ros::Duration(max_sync_diff_)) {
+  const double lowest = t - max_sync_diff_;
+  auto it = groups_.lower_bound(lowest > 0 ? ros::Time(lowest) : ros::Time(0, 1));
+  if (it == groups_.end() || it->first.toSec() > t + max_sync_diff_) {
     Group group;
     group.stamp = stamp;
     group.first_arrival = now;
@@ -291,7 +320,7 @@ void TriangulationNodelet::onTimer() {
   std::lock_guard<std::mutex> lock(mutex_);
   // Sim time jumping back (bag loop) before any keypoints of the new loop arrive.
   const ros::Time now_ros = ros::Time::now();
-  if (!last_now_.isZero() && now_ros + ros::Duration(backwards_tolerance_) < last_now_)
+  if (!last_now_.isZero() && now_ros.toSec() + backwards_tolerance_ < last_now_.toSec())
     reset("ROS time jumped back from " + std::to_string(last_now_.toSec()) + " to " +
           std::to_string(now_ros.toSec()) + " s");
   last_now_ = now_ros;
@@ -387,7 +416,7 @@ void TriangulationNodelet::publish(const Group& group) {
   else
     ++published_partial_;
   views_used_.add(static_cast<double>(views.size()));
-  latency_ms_.add((ros::Time::now() - group.stamp).toSec() * 1e3);
+  latency_ms_.add((ros::Time::now().toSec() - group.stamp.toSec()) * 1e3);
   markers_pub_.publish(markers(skeleton, header));
   if (!skeleton.valid) return;
   ++valid_skeletons_;
@@ -497,6 +526,7 @@ void TriangulationNodelet::diagnose(diagnostic_updater::DiagnosticStatusWrapper&
   status.add("stamps dropped (too few views)", dropped_few_views_);
   status.add("late keypoints", late_);
   status.add("resets (time went back)", resets_);
+  status.add("callback errors", callback_errors_.load());
   status.add("views per skeleton (mean)", views_used_.mean());
   status.add("latency ms stamp to skeleton (mean)", latency_ms_.mean());
   status.add("latency ms stamp to skeleton (max)", latency_ms_.max());

@@ -1,0 +1,118 @@
+#!/usr/bin/python3
+"""rostest: Keypoints2D with hostile stamps (0, 3 ms, the 32-bit end, backwards, duplicates,
+random) and malformed arrays on two cameras, then good keypoints of the bag's ground truth on
+all four. The manager must survive (one such stamp used to abort it: "Time is out of dual 32-bit
+range"), reject the bad messages with a count, and triangulate the good instants with all views."""
+import math
+import os
+import random
+import sys
+import time
+import unittest
+
+import numpy as np
+import rosbag
+import rospy
+import rostest
+from sensor_msgs.msg import CameraInfo
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from graph_recorder import GraphRecorder, wait_for_connections  # noqa: E402
+
+from transfusion_pose.msg import Keypoints2D  # noqa: E402
+from transfusion_pose.rig import load_rig  # noqa: E402
+from transfusion_pose.skeleton import JOINTS  # noqa: E402
+
+GOOD_FRAMES = 10
+FUZZED = ("cam1", "cam2")
+
+
+def keypoints(camera, X, stamp):
+    uv = camera.model.project(X)
+    k = Keypoints2D()
+    k.header.stamp = stamp
+    k.header.frame_id = camera.frame_id
+    k.camera_name = camera.name
+    k.image_width, k.image_height = camera.model.width, camera.model.height
+    k.joint_names = list(JOINTS)
+    k.x, k.y = uv[:, 0].tolist(), uv[:, 1].tolist()
+    k.confidence = [0.9] * len(JOINTS)
+    k.valid = [True] * len(JOINTS)
+    return k
+
+
+def hostile_stamps(now):
+    rng = random.Random(7)
+    stamps = [rospy.Time(0), rospy.Time(0, 3_000_000), rospy.Time(4294967295, 999_999_999),
+              rospy.Time(4294967295, 0), rospy.Time(1, 0), now - rospy.Duration(30),
+              now + rospy.Duration(100), now, now]  # the last two: duplicates
+    stamps += [rospy.Time(rng.randrange(0, 2 ** 32), rng.randrange(0, 10 ** 9)) for _ in range(12)]
+    return stamps
+
+
+class StampFuzz(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        rig_path = rospy.get_param("~rig")
+        cls.rig = load_rig(rig_path)
+        cls.rec = GraphRecorder(rig_path)
+        truth, infos = [], {}
+        with rosbag.Bag(rospy.get_param("~bag")) as bag:
+            for _, msg, _ in bag.read_messages(topics=["/ground_truth/skeleton"]):
+                truth.append(np.array([[p.x, p.y, p.z] for p in msg.positions]))
+            for topic, msg, _ in bag.read_messages(topics=[c.camera_info_topic for c in cls.rig.cameras]):
+                infos.setdefault(topic, msg)
+        pubs = {c.name: rospy.Publisher(f"/{c.name}/keypoints", Keypoints2D, queue_size=50)
+                for c in cls.rig.cameras}
+        info_pubs = {c.name: rospy.Publisher(c.camera_info_topic, CameraInfo, queue_size=10,
+                                             latch=True) for c in cls.rig.cameras}
+        cls.rec.wait_for_graph(keypoints=False)
+        wait_for_connections(list(pubs.values()) + list(info_pubs.values()))
+        for c in cls.rig.cameras:
+            info_pubs[c.name].publish(infos[c.camera_info_topic])
+        time.sleep(1.0)
+        cams = {c.name: c for c in cls.rig.cameras}
+        for stamp in hostile_stamps(rospy.Time.now()):
+            for name in FUZZED:
+                pubs[name].publish(keypoints(cams[name], truth[0], stamp))
+            time.sleep(0.02)
+        broken = keypoints(cams["cam1"], truth[0], rospy.Time.now())
+        broken.x = broken.x[:5]  # malformed: arrays of different lengths
+        pubs["cam1"].publish(broken)
+        time.sleep(1.5)  # fuzzed groups flushed, a reset after the huge stamps
+        cls.good = {}
+        rate = rospy.Rate(5)
+        for i in range(GOOD_FRAMES):
+            stamp = rospy.Time.now()
+            cls.good[stamp.to_nsec()] = truth[i % len(truth)]
+            for c in cls.rig.cameras:
+                pubs[c.name].publish(keypoints(c, truth[i % len(truth)], stamp))
+            rate.sleep()
+        time.sleep(2.5)
+
+    def test_good_instants_triangulate_with_all_views(self):
+        good = [m for _, m in self.rec.skeletons if m.header.stamp.to_nsec() in self.good]
+        for msg in good:
+            X = self.good[msg.header.stamp.to_nsec()]
+            err = [1000 * math.dist([p.x, p.y, p.z], x) for p, x in zip(msg.positions, X)]
+            self.assertLess(max(err), 1.0)
+        # The first good instant may go out without the fuzzed cameras: after 1.5 s of silence
+        # they count as timed out until they are heard again.
+        full = [m for m in good if list(m.num_views) == [4] * 17]
+        self.assertGreaterEqual(len(full), GOOD_FRAMES - 2, "the nodelet stopped serving")
+
+    def test_bad_messages_are_counted(self):
+        diag = self.rec.triangulation_diagnostics()
+        self.assertTrue(diag, "no triangulation diagnostics: the manager is gone?")
+        self.assertGreaterEqual(int(diag["keypoints rejected cam1"]), 2, f"{diag}")  # zero, malformed
+        self.assertGreaterEqual(int(diag["keypoints rejected cam2"]), 1, f"{diag}")
+        self.assertEqual(int(diag["callback errors"]), 0, f"{diag}")  # nothing even threw
+
+    def test_manager_is_alive(self):
+        import rosnode  # answers only while the process lives (the master keeps dead nodes)
+        self.assertTrue(rosnode.rosnode_ping("/transfusion_pose_manager", max_count=1))
+
+
+if __name__ == "__main__":
+    rospy.init_node("test_stamp_fuzz")
+    rostest.rosrun("transfusion_pose", "stamp_fuzz", StampFuzz)
