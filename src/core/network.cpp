@@ -99,7 +99,8 @@ Bf16Support bf16Support() {
     if (avx512) return {true, "AVX512-BF16"};
     break;
   }
-  return {false, "this CPU has neither AMX-BF16 nor AVX512-BF16 (bf16 is emulated, slower than fp32)"};
+  return {false,
+          "this CPU has neither AMX-BF16 nor AVX512-BF16 (bf16 is emulated, slower than fp32)"};
 }
 
 Precision parsePrecision(const std::string& name) {
@@ -199,8 +200,7 @@ struct Network::Impl {
   at::Tensor forward() {
     c10::InferenceMode guard;
     if (!bf16) return module.forward({images, rays}).toTensor();
-    at::Tensor out =
-        module.forward({images.to(at::kBFloat16), rays.to(at::kBFloat16)}).toTensor();
+    at::Tensor out = module.forward({images.to(at::kBFloat16), rays.to(at::kBFloat16)}).toTensor();
     return out.scalar_type() == at::kBFloat16 ? out.to(at::kFloat) : out;
   }
 

@@ -213,8 +213,7 @@ void TriangulationNodelet::onInit() {
   for (size_t c = 0; c < cameras_.size(); ++c) {
     Camera& camera = *cameras_[c];
     camera.keypoints_sub = nh.subscribe<Keypoints2D>(
-        camera.keypoints_topic, 10,
-        [this, c](const Keypoints2DConstPtr& msg) {
+        camera.keypoints_topic, 10, [this, c](const Keypoints2DConstPtr& msg) {
           guarded("keypoints " + cameras_[c]->keypoints_topic, [&] { onKeypoints(c, msg); });
         });
     if (intrinsics_source_ == "camera_info")
@@ -222,10 +221,9 @@ void TriangulationNodelet::onInit() {
           camera.rig.camera_info_topic, 1,
           [this, c](const sensor_msgs::CameraInfoConstPtr& msg) { onCameraInfo(c, msg); });
   }
-  timer_ = nh.createWallTimer(ros::WallDuration(std::min(0.02, max_wait_ / 2)),
-                              [this](const ros::WallTimerEvent&) {
-                                guarded("timer", [this] { onTimer(); });
-                              });
+  timer_ = nh.createWallTimer(
+      ros::WallDuration(std::min(0.02, max_wait_ / 2)),
+      [this](const ros::WallTimerEvent&) { guarded("timer", [this] { onTimer(); }); });
   diagnostics_timer_ = nh.createWallTimer(
       ros::WallDuration(1.0), [this](const ros::WallTimerEvent&) { updater_->force_update(); });
   NODELET_INFO("triangulating %zu cameras of %s in frame %s, body id %s", cameras_.size(),

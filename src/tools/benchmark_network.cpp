@@ -59,7 +59,8 @@ void usage(std::ostream& os) {
         "Times crop+normalise, rays, inference and decode of one pair of views (median/min over\n"
         "--runs after --warmup) and compares with PyTorch eager fp32 and bf16 on the same weights\n"
         "and inputs. --precision: C++ network precision (auto: bf16 where the CPU has AMX-BF16 or\n"
-        "AVX512-BF16, default). --image-size: the same architecture and weights at that crop size.\n"
+        "AVX512-BF16, default). --image-size: the same architecture and weights at that crop "
+        "size.\n"
         "The last line is one JSON object with the results.\n";
 }
 
@@ -253,12 +254,11 @@ std::string pythonPrefix() {
 nlohmann::json runEager(const Args& args, const std::string& model, const fs::path& dir,
                         const std::string& precision) {
   const fs::path report = dir / ("eager_" + precision + ".json");
-  const std::string cmd = pythonPrefix() + "'" + args.python +
-                          "' -m transfusion_pose.benchmark_eager --model '" + model +
-                          "' --inputs '" + dir.string() + "' --threads " +
-                          std::to_string(args.threads) + " --runs " + std::to_string(args.runs) +
-                          " --warmup " + std::to_string(args.warmup) + " --precision " +
-                          precision + " --report '" + report.string() + "'";
+  const std::string cmd =
+      pythonPrefix() + "'" + args.python + "' -m transfusion_pose.benchmark_eager --model '" +
+      model + "' --inputs '" + dir.string() + "' --threads " + std::to_string(args.threads) +
+      " --runs " + std::to_string(args.runs) + " --warmup " + std::to_string(args.warmup) +
+      " --precision " + precision + " --report '" + report.string() + "'";
   std::fflush(stdout);
   const int rc = std::system(cmd.c_str());
   nlohmann::json eager;
@@ -284,7 +284,8 @@ Parity compare(const std::array<std::vector<float>, 2>& heatmaps, const std::vec
   const size_t hw = static_cast<size_t>(m.heatmapSize()) * m.heatmapSize();
   for (int v = 0; v < 2; ++v) {
     for (size_t i = 0; i < per_view; ++i) {
-      p.max_diff = std::max(p.max_diff, double(std::fabs(heatmaps[v][i] - other[v * per_view + i])));
+      p.max_diff =
+          std::max(p.max_diff, double(std::fabs(heatmaps[v][i] - other[v * per_view + i])));
       p.max_abs = std::max(p.max_abs, double(std::fabs(other[v * per_view + i])));
     }
     for (int c = 0; c < m.channels; ++c) {
@@ -394,11 +395,16 @@ int main(int argc, char** argv) {
   printRow("decode", summarise(t_dec));
   printRow("total", summarise(t_total));
 
-  nlohmann::json result = {{"image_size", size},          {"cpp_precision", cpp_precision},
-                           {"cpp_ms", inf.median},        {"eager_fp32_ms", nullptr},
-                           {"eager_bf16_ms", nullptr},    {"ratio_vs_eager_fp32", nullptr},
-                           {"ratio_vs_eager_bf16", nullptr}, {"gflop_per_pair", nullptr},
-                           {"cpp_gflops", nullptr},       {"blas_core", nullptr}};
+  nlohmann::json result = {{"image_size", size},
+                           {"cpp_precision", cpp_precision},
+                           {"cpp_ms", inf.median},
+                           {"eager_fp32_ms", nullptr},
+                           {"eager_bf16_ms", nullptr},
+                           {"ratio_vs_eager_fp32", nullptr},
+                           {"ratio_vs_eager_bf16", nullptr},
+                           {"gflop_per_pair", nullptr},
+                           {"cpp_gflops", nullptr},
+                           {"blas_core", nullptr}};
   if (args.skip_eager) {
     std::printf("%s\n", result.dump().c_str());
     cleanup();
@@ -420,8 +426,7 @@ int main(int argc, char** argv) {
       status = 1;
       continue;
     }
-    const std::vector<float> eager_hm =
-        transfusion_pose::readRawFloats(dir / "eager_heatmaps.bin");
+    const std::vector<float> eager_hm = transfusion_pose::readRawFloats(dir / "eager_heatmaps.bin");
     if (eager_hm.size() != 2 * per_view) {
       std::cerr << "benchmark_network: eager heatmaps have " << eager_hm.size()
                 << " floats, expected " << 2 * per_view << "\n";

@@ -178,8 +178,8 @@ TEST_F(NetworkParity, Bf16IsCloseToEagerFp32) {
       max_abs = std::max(max_abs, std::fabs(double(eager[v * per_view + i])));
     }
   }
-  std::cout << "[ parity   ] bf16 vs eager fp32: max abs diff " << max_diff << " (|max| "
-            << max_abs << ")\n";
+  std::cout << "[ parity   ] bf16 vs eager fp32: max abs diff " << max_diff << " (|max| " << max_abs
+            << ")\n";
   EXPECT_GT(max_diff, 0.0);  // it really ran in bf16
   EXPECT_LE(max_diff, 0.05 * max_abs);
 }
