@@ -1,13 +1,13 @@
 #!/usr/bin/python3
 """Convert one Human3.6M subject's calibration into a transfusion_pose rig file.
 
-Input: the H36M camera JSON (shared/data/h36m_cameras.json): per camera R (world -> camera),
+Input: the H36M camera JSON (config/h36m/h36m_cameras.json, see its README): per camera R (world -> camera),
 T (camera centre in world, mm), f, c, k (3 radial), p (2 tangential), image size, serial.
 Output: a rig YAML (world_frame, cameras with topics/frames, pose = optical frame in world in
 metres, pairs) plus one camera_calibration_parsers YAML per camera in <rig stem>/<cam>.yaml.
 
 H36M's distortion (k0, k1, k2, p0, p1) equals OpenCV plumb_bob with
-(k1, k2, p1, p2, k3) = (k0, k1, p0, p1, k2) (reference §5.1), so no refit is needed.
+(k1, k2, p1, p2, k3) = (k0, k1, p0, p1, k2) (H36M-Toolbox camera_data.pkl / project_point_radial), so no refit is needed.
 """
 import argparse
 import json
@@ -20,7 +20,7 @@ from tqdm import tqdm
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 from transfusion_pose.camera_model import matrix_to_quaternion  # noqa: E402
 
-# The official fusion pairs (reference §3.3): cam1 with cam3, cam2 with cam4.
+# The official fusion pairs (official lib/core/function.py cam_pair [[0,2],[1,3]]): cam1 with cam3, cam2 with cam4.
 OFFICIAL_PAIRS = [["cam1", "cam3"], ["cam2", "cam4"]]
 CAMERA_KEYS = ["cam1", "cam2", "cam3", "cam4"]
 
@@ -154,9 +154,8 @@ def convert(cameras_path, subject, out_path):
 def main(argv=None):
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--cameras", default=os.path.join(repo, "..", "shared", "data",
-                                                          "h36m_cameras.json"),
-                        help="H36M camera JSON (default: ../shared/data/h36m_cameras.json)")
+    parser.add_argument("--cameras", default=os.path.join(repo, "config", "h36m", "h36m_cameras.json"),
+                        help="H36M camera JSON (default: config/h36m/h36m_cameras.json)")
     parser.add_argument("--subject", default="S9", help="subject key, e.g. S9 (default S9)")
     parser.add_argument("--out", default=None,
                         help="rig YAML to write (default config/rigs/h36m_<subject>.yaml); "

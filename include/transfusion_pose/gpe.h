@@ -33,7 +33,8 @@ void cropRays(const CameraModel& camera, const Crop& crop, int stride,
               const Eigen::Matrix3d& world_to_frame, cv::Mat& out);
 
 // Bit-compatible official path (world frame, millimetres): float32 point at camera depth 1 mm minus
-// the float32 centre, normalised in float32 (reference §3.2 step 6, §7 item 4).
+// the float32 centre, normalised in float32 (official lib/dataset/joints_dataset.py __getitem__
+// rays: a point at depth 1 mm minus the float32 camera centre).
 void cropRaysOfficial(const CameraModel& camera, const Crop& crop, int stride, cv::Mat& out);
 
 }  // namespace transfusion_pose

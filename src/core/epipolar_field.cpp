@@ -9,7 +9,7 @@
 namespace transfusion_pose {
 namespace {
 
-// The official loss target floors the field here (reference §5.3).
+// The official loss target floors the field here (official lib/core/function.py training loss).
 constexpr double kFieldFloor = 1e-5;
 // F.normalize's eps: a zero vector stays zero instead of becoming NaN.
 constexpr double kNormalizeEps = 1e-12;

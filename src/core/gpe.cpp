@@ -93,7 +93,8 @@ void cropRays(const CameraModel& camera, const Crop& crop, int stride,
   checkRotation(world_to_frame, "cropRays: world_to_frame");
   const std::vector<Eigen::Vector2d> pixels = tokenPixels(crop, stride);
   out.create(static_cast<int>(pixels.size()), 3, CV_32FC1);
-  // Pinhole K only: the official rays ignore lens distortion (reference §7 item 3).
+  // Pinhole K only: the official rays ignore lens distortion (official joints_dataset.py rays: R^T
+  // K^-1 [u,v,1], no distortion term).
   const Eigen::Matrix3d cam_to_frame = world_to_frame * camera.R().transpose();
   for (size_t t = 0; t < pixels.size(); ++t) {
     const Eigen::Vector3d d_cam =

@@ -1,6 +1,6 @@
 """A calibrated camera: OpenCV intrinsics/distortion plus its pose in the world frame.
 
-Conventions (as in the official code, reference §5.1): ``R`` rotates world into camera coordinates
+Conventions (as in the official code, H36M-Toolbox camera_data.pkl / project_point_radial): ``R`` rotates world into camera coordinates
 and ``C`` is the camera centre in the world, so ``X_cam = R (X_world - C)``. Units are metres.
 The camera frame is the ROS optical frame (x right, y down, z forward). ``project`` equals
 ``cv2.projectPoints`` for the plumb_bob (k1 k2 p1 p2 k3) and rational_polynomial

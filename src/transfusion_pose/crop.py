@@ -1,6 +1,6 @@
 """Square person crop: the affine between original-image pixels and the network's input crop.
 
-Reproduces the official TransFusion crop (reference §3.1/§3.2): an isotropic square of side
+Reproduces the official TransFusion crop (H36M-Toolbox generate_labels.py _infer_box; official joints_dataset.py __getitem__): an isotropic square of side
 `side` px around `center`, mapped to `size`x`size` by cv2.getAffineTransform on float32 point
 triples, exactly as the official get_affine_transform(center, scale=side/200, rot=0) does. The
 float32 points make the matrix differ from the closed form by ~3e-5 px; we keep that on purpose

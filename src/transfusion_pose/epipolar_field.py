@@ -3,7 +3,7 @@
 For a token ray d_a of view a, the plane through C_a, C_b and that ray has normal
 n = normalize(d_a x (C_b - C_a)). A token ray d_b of view b lies on that epipolar plane
 exactly when n . d_b = 0, so S' = (1 - |n . d_b|)^gamma is 1 on the epipolar line and decays off
-it; values are clamped below at 1e-5 as in the official loss target (reference §5.3).
+it; values are clamped below at 1e-5 as in the official loss target (official lib/core/function.py training loss).
 Works on numpy arrays (La,3)/(3,) or on torch tensors with leading batch dimensions
 (..., La, 3)/(..., 3), so the training loss can use it directly.
 """

@@ -4,7 +4,7 @@ The exported archive is a `torch.jit.trace` of a two-view wrapper
     (images [2,3,H,W] float32 normalised BGR, rays [2,L,3] unit directions) -> heatmaps [2,C,H/4,W/4]
 with `metadata.json` in its extra files (everything the runner needs to build inputs and decode
 outputs). The module is deliberately neither frozen nor optimised here: a frozen module saved from
-Python does not load in LibTorch 1.13 (prim::ConstantMKLDNNTensor, bake-off §5a); the C++ runner
+Python does not load in LibTorch 1.13 (prim::ConstantMKLDNNTensor, seen on LibTorch 1.13); the C++ runner
 calls optimize_for_inference after loading instead.
 """
 import collections

@@ -1,7 +1,7 @@
 """Geometry positional encoding (GPE) inputs: the per-token camera rays of a crop.
 
 Each stride-8 token of the crop gets the unit direction of the ray through its cell centre
-(reference §3.2 step 6): crop pixel -> original pixel through the inverse crop affine -> pinhole
+(official lib/dataset/joints_dataset.py __getitem__): crop pixel -> original pixel through the inverse crop affine -> pinhole
 K^-1 (no distortion, as the official) -> world frame. The network learns W_e on these
 directions, so the frame they are expressed in is part of the model: 'world' is the official
 (absolute H36M frame, rig-specific), 'pair' expresses them in a frame built from the two cameras
@@ -68,7 +68,7 @@ def crop_rays(camera, crop, stride=8, frame="world", pair_rotation=None):
     K = np.asarray(camera.K, dtype=np.float64)
     R = np.asarray(camera.R, dtype=np.float64)
     homog = np.concatenate([uv, np.ones((uv.shape[0], 1))], axis=1)
-    # Pinhole only: the official rays ignore lens distortion (reference §7 item 3).
+    # Pinhole only: the official rays ignore lens distortion (official joints_dataset.py rays: R^T K^-1 [u,v,1], no distortion term).
     rays_cam = np.linalg.solve(K, homog.T).T
     rays = rays_cam @ R  # R^T @ d for each row: camera -> world
     if frame == "pair":

@@ -1,6 +1,6 @@
 """Heatmap -> 2-D joints in original-image pixels (official get_max_preds + transform_preds).
 
-Official decoding (reference §4.1): argmax over the flattened map (first maximum), confidence =
+Official decoding (official lib/core/inference.py get_max_preds / get_final_preds): argmax over the flattened map (first maximum), confidence =
 raw peak, joints whose peak is not positive are invalid. Heatmap index i maps to crop pixel
 i * (crop size / heatmap size), i.e. X = cx + (x - w/2) * side / w. The official evaluation runs
 without the quarter-pixel refinement (TEST.POST_PROCESS false); `subpixel=True` enables it.

@@ -3,7 +3,7 @@
 L = sum over views and joints of MSE(pred*w, gt*w)            (JointsMSE with target weight)
   + lambda * MSE(cos(gpe_a, gpe_b), S'_sym)                     (L_pos, paper Eq. 4-5)
 where cos is the [La, Lb] cosine matrix of the two views' L2-normalised GPE outputs and S'_sym
-the symmetrised epipolar field of the two views' world-frame token rays (reference §5.3).
+the symmetrised epipolar field of the two views' world-frame token rays (official lib/core/function.py training loss).
 """
 import torch.nn.functional as F
 

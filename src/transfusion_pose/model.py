@@ -1,7 +1,6 @@
 """TransFusion network (Ma et al., BMVC 2021): TransPose-R-A3 with cross-view fusion and GPE.
 
-Module and parameter names follow the official `multiview_transpose.py` exactly (reference §1,
-§2 and Appendix), so official checkpoints load with strict=True:
+Module and parameter names follow the official `multiview_transpose.py` exactly (lib/models/multiview_transpose.py), so official checkpoints load with strict=True:
   backbone  conv1/bn1/relu/maxpool + layer1 (3 Bottlenecks) + layer2 (4 Bottlenecks, stride in
             the 3x3) -> stride 8, 512 ch; `reduce` 1x1 512->d_model, no bias
   tokens    per view (size/8)^2, row-major; 2-D sine PE `pos_embedding` [L,1,d] (frozen) plus,
@@ -341,7 +340,7 @@ def preprocess_crops(crops):
     """list of BGR uint8 HxWx3 crops -> float32 tensor [N,3,H,W] as the official input.
 
     /255 then the ImageNet mean/std applied channel-for-channel to B, G, R (the official never
-    converts to RGB; reference §3.2 step 4). Same float32 ops as torchvision's ToTensor+Normalize.
+    converts to RGB; official lib/dataset/joints_dataset.py __getitem__). Same float32 ops as torchvision's ToTensor+Normalize.
     """
     if len(crops) == 0:
         raise ValueError("crops: expected at least one image")

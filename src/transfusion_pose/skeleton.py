@@ -1,7 +1,7 @@
 """Joint sets of TransFusion: the 17 Human3.6M joints and the 20 "union" heatmap channels.
 
 The network predicts the 20 union channels; evaluation and all our message/file formats use the 17
-H36M joints, picked from the union channels by ``UNION_TO_H36M`` (reference §1.6). Union channels
+H36M joints, picked from the union channels by ``UNION_TO_H36M`` (official lib/dataset/joints_dataset.py union joints, multiview_h36m.py actual joints). Union channels
 8 (thorax), 10 (upper_neck) and 13 (head_top) are never supervised by the official training.
 """
 

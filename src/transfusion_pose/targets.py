@@ -1,4 +1,4 @@
-"""Gaussian heatmap targets and target weights, as the official training (reference §5.3).
+"""Gaussian heatmap targets and target weights, as the official training (official lib/core/function.py training loss).
 
 Each supervised joint gets an unnormalised Gaussian (peak 1, sigma 2 heatmap px) in a
 (6*sigma+1)^2 = 13x13 window centred at heatmap pixel int(x/stride + 0.5), the official

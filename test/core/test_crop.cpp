@@ -1,5 +1,5 @@
-// The official crop affine (reference §3.2 step 2, §8 numbers), its inverse, the box rule of
-// reference §3.1 and the warp.
+// The official crop affine (joints_dataset.py get_affine_transform, numbers from running it), its
+// inverse, the box rule of H36M-Toolbox generate_labels.py _infer_box and the warp.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -15,15 +15,15 @@ using transfusion_pose::Crop;
 
 namespace {
 
-// Reference §8's synthetic root: its crop numbers are reproduced to every quoted digit by the
-// H36M S9 cam1 box rule around (-0.2, 0.3, 0.9) m (world, metres).
+// The synthetic root used when running the official code: its crop numbers are reproduced to every
+// quoted digit by the H36M S9 cam1 box rule around (-0.2, 0.3, 0.9) m (world, metres).
 Crop s9RootCrop(int size) {
   const transfusion_pose::Rig rig = transfusion_pose::loadRig(
       std::string(TRANSFUSION_POSE_SOURCE_DIR) + "/config/rigs/h36m_s9.yaml");
   return Crop::fromRoot(rig.camera("cam1").model(), Eigen::Vector3d(-0.2, 0.3, 0.9), size);
 }
 
-// The centre and scale as reference §8 quotes them (rounded).
+// The centre and scale as the official code printed them (rounded).
 Crop referenceCrop(int size = 256) {
   return Crop(Eigen::Vector2d(518.02, 455.64), 2.2151 * 200.0, size);
 }
@@ -63,10 +63,10 @@ TEST(Crop, ReferenceAffineOfTheS9SyntheticRoot) {
 
 TEST(Crop, OfficialAffineCoefficients) {
   const cv::Matx23d A = referenceCrop().affine();
-  // Reference §8: [[0.5778568, 0, -171.34032], [0, 0.5778567, -135.29623]]. The slope agrees to
-  // 2e-4. Its inputs are quoted rounded (centre to 0.01 px, scale to 1e-4, i.e. side to 0.01 px),
-  // which moves the translation by up to a*0.005 + cx*a*0.01/side ~ 1e-2, so that is the
-  // tolerance there (observed 1.4e-3 and 3.7e-3).
+  // The official get_affine_transform gave [[0.5778568, 0, -171.34032], [0, 0.5778567,
+  // -135.29623]]. The slope agrees to 2e-4. Its inputs are quoted rounded (centre to 0.01 px, scale
+  // to 1e-4, i.e. side to 0.01 px), which moves the translation by up to a*0.005 + cx*a*0.01/side ~
+  // 1e-2, so that is the tolerance there (observed 1.4e-3 and 3.7e-3).
   EXPECT_NEAR(A(0, 0), 0.5778568, 2e-4);
   EXPECT_NEAR(A(1, 1), 0.5778567, 2e-4);
   EXPECT_NEAR(A(0, 1), 0.0, 1e-12);

@@ -1,5 +1,6 @@
-// The epipolar field S' = (1 - |n.d|)^gamma (reference §5.3): a hand-computed value, ~1 for rays
-// that see one 3D point, range [1e-5, 1], shape, and the symmetry between the two directions.
+// The epipolar field S' = (1 - |n.d|)^gamma (official lib/core/function.py training loss): a
+// hand-computed value, ~1 for rays that see one 3D point, range [1e-5, 1], shape, and the symmetry
+// between the two directions.
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
@@ -88,7 +89,7 @@ TEST(EpipolarField, RangeShapeAndSymmetryOnH36mTokens) {
   // sine each normal is divided by (reference: mean |ef12 - ef21^T| = 0.013 on S9 cam1/cam3).
   const double asym = (ab - ba.transpose()).cwiseAbs().cast<double>().mean();
   EXPECT_LT(asym, 0.05);
-  // Reference §8 / §7 item 11 on S9 cam1-cam3 (its synthetic root is kRoot): min 7.8e-3,
+  // Running the official loss code on S9 cam1-cam3 (its synthetic root is kRoot): min 7.8e-3,
   // mean 0.373, mean |ef12 - ef21^T| = 0.013, and 0.037 without the transpose.
   EXPECT_NEAR(ab.minCoeff(), 7.8e-3, 1e-4);
   EXPECT_NEAR(mean, 0.373, 1e-3);

@@ -1,5 +1,6 @@
-// GPE rays: token grid (reference §8 values), unit rays that re-project onto their tokens, the
-// pair frame and its invariance to a global rigid motion, and the float32 official path.
+// GPE rays: token grid (values from running the official code), unit rays that re-project onto
+// their tokens, the pair frame and its invariance to a global rigid motion, and the float32
+// official path.
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
@@ -96,7 +97,7 @@ TEST(Gpe, OfficialFloat32PathWithin2e4OfDoublePath) {
     // The float32 cancellation on ~5000 mm coordinates is really reproduced.
     EXPECT_GT(worst, 1e-5) << rc.name;
   }
-  // Reference §8 measured 1.66e-4 on S9 cam1 around its synthetic root (kRoot).
+  // Running the official code measured 1.66e-4 on S9 cam1 around its synthetic root (kRoot).
   EXPECT_NEAR(deviation["cam1"], 1.66e-4, 5e-6);
 }
 

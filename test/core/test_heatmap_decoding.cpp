@@ -1,5 +1,6 @@
-// Official heatmap decoding (reference §4.1): argmax (first maximum), X = cx + (x - w/2) side/w,
-// non-positive peaks invalid, union -> H36M channel map, optional sub-pixel refinement.
+// Official heatmap decoding (official lib/core/inference.py get_max_preds / get_final_preds):
+// argmax (first maximum), X = cx + (x - w/2) side/w, non-positive peaks invalid, union -> H36M
+// channel map, optional sub-pixel refinement.
 #include <gtest/gtest.h>
 
 #include <cmath>

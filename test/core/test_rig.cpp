@@ -24,7 +24,8 @@ struct H36mCamera {
   double f[2], c[2], k[3], p[2];
 };
 
-// H36M-Toolbox project_point_radial (reference §5.1), world mm -> distorted pixels.
+// H36M-Toolbox project_point_radial (H36M-Toolbox camera_data.pkl / project_point_radial), world mm
+// -> distorted pixels.
 Eigen::Vector2d h36mProject(const H36mCamera& cam, const Eigen::Vector3d& X_mm) {
   const Eigen::Vector3d Xc = cam.R * (X_mm - cam.T);
   const double x = Xc.x() / Xc.z(), y = Xc.y() / Xc.z();
@@ -36,7 +37,7 @@ Eigen::Vector2d h36mProject(const H36mCamera& cam, const Eigen::Vector3d& X_mm) 
   return {cam.f[0] * xd + cam.c[0], cam.f[1] * yd + cam.c[1]};
 }
 
-// S9 cam1 (serial 54138969) from h36m_cameras.json, so the check runs without shared/.
+// S9 cam1 (serial 54138969) from config/h36m/h36m_cameras.json, inlined.
 H36mCamera s9cam1() {
   H36mCamera c;
   c.R << -0.9033486204435297, 0.4269119782787646, 0.04132109321984796, 0.04153061098352977,

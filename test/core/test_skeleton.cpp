@@ -1,5 +1,6 @@
-// The H36M skeleton of the official code (reference §1.6): names and order, union channel map,
-// the body.py limbs, and REP-155 frame names.
+// The H36M skeleton of the official code (official lib/dataset/joints_dataset.py union joints,
+// multiview_h36m.py actual joints): names and order, union channel map, the body.py limbs, and
+// REP-155 frame names.
 #include <gtest/gtest.h>
 
 #include <set>

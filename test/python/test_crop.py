@@ -9,7 +9,7 @@ from transfusion_pose.skeleton import UNION_TO_H36M
 
 
 def reference_crop():
-    # H36M S9 cam1 with a synthetic root (reference §8): only scale[0] = 2.2151 matters.
+    # H36M S9 cam1 with a synthetic root (numbers from running the official code): only scale[0] = 2.2151 matters.
     return Crop((518.02, 455.64), 2.2151 * 200, 256)
 
 
@@ -37,7 +37,7 @@ def test_round_trip_and_inverse():
     # centre maps to the crop centre; a full side maps to the crop size
     np.testing.assert_allclose(crop.to_crop((518.02, 455.64)), (128, 128), atol=1e-3)
     np.testing.assert_allclose(crop.to_crop((518.02 + 443.02 / 2, 455.64))[0], 256, atol=1e-3)
-    # inverse 64-px affine slope is side/64 (reference §8)
+    # inverse 64-px affine slope is side/64 (numbers from running the official code)
     assert Crop((518.02, 455.64), 443.02, 64).inverse_affine()[0, 0] == pytest.approx(6.9221, abs=1e-4)
 
 

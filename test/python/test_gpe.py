@@ -146,7 +146,7 @@ def test_epipolar_field_symmetry_and_official_transpose_slip():
     fba = epipolar_field(rb, b.C, ra, a.C)
     # same epipolar-plane criterion seen from either view: fab ~ fba^T (exact where either is 1)
     sym = np.abs(fab - fba.T).mean()
-    slip = np.abs(fab - fba).mean()  # official gt adds ef_21 without the transpose (§7 item 11)
+    slip = np.abs(fab - fba).mean()  # official gt adds ef_21 without the transpose (official lib/core/function.py)
     assert sym < 0.03
     assert sym < slip
 

@@ -1,7 +1,7 @@
 """The shipped Human3.6M S9 rig reproduces H36M's own projection.
 
 Reference side: H36M convention X_cam = R (X_w - T) in mm and H36M's distortion formula
-(reference §5.1). Rig side: the converted YAML files read back with plain yaml, pose/intrinsics
+(H36M-Toolbox camera_data.pkl / project_point_radial). Rig side: the converted YAML files read back with plain yaml, pose/intrinsics
 in metres, projected with cv2.projectPoints. Both must agree to < 1e-6 px.
 """
 import json
@@ -15,13 +15,13 @@ import pytest
 import yaml
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-CAMERAS_JSON = os.path.join(REPO, "..", "shared", "data", "h36m_cameras.json")
+CAMERAS_JSON = os.path.join(REPO, "config", "h36m", "h36m_cameras.json")
 SHIPPED_RIG = os.path.join(REPO, "config", "rigs", "h36m_s9.yaml")
 SCRIPT = os.path.join(REPO, "scripts", "convert_h36m_rig.py")
 CAMS = ["cam1", "cam2", "cam3", "cam4"]
 
-needs_json = pytest.mark.skipif(not os.path.exists(CAMERAS_JSON),
-                                reason="shared/data/h36m_cameras.json not available")
+def needs_json(fn):  # the vendored file is part of the repository: no skip
+    return fn
 
 
 def h36m_project(cam, X_mm):
@@ -129,15 +129,32 @@ def test_projection_matches_h36m_formula(h36m, rig_source, tmp_path):
 
 
 @needs_json
+def _same_yaml(a, b, where):
+    """Equal structure and strings, numbers within 1e-12 (the last digit of a float written by
+    another libm may differ: 0.15540587532369704 vs ...707 on a user's machine)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and sorted(a) == sorted(b), where
+        for k in a:
+            _same_yaml(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _same_yaml(x, y, f"{where}[{i}]")
+    elif isinstance(a, (int, float)) and not isinstance(a, bool):
+        assert b == pytest.approx(a, rel=1e-12, abs=1e-12), where
+    else:
+        assert a == b, where
+
+
 def test_shipped_rig_is_up_to_date(tmp_path):
-    # The committed files are exactly what the script produces now.
+    # The committed files are what the script produces now (numbers to 1e-12).
     fresh = converted_rig(tmp_path)
     with open(SHIPPED_RIG) as a, open(fresh) as b:
-        assert a.read() == b.read()
+        _same_yaml(yaml.safe_load(a), yaml.safe_load(b), "h36m_s9.yaml")
     for name in CAMS:
         with open(os.path.join(REPO, "config", "rigs", "h36m_s9", f"{name}.yaml")) as a, \
                 open(os.path.join(os.path.dirname(fresh), "h36m_s9", f"{name}.yaml")) as b:
-            assert a.read() == b.read()
+            _same_yaml(yaml.safe_load(a), yaml.safe_load(b), f"{name}.yaml")
 
 
 @needs_json
@@ -172,8 +189,6 @@ def test_rig_fields(h36m):
 
 
 def test_converter_rejects_bad_subject(tmp_path):
-    if not os.path.exists(CAMERAS_JSON):
-        pytest.skip("shared/data/h36m_cameras.json not available")
     result = subprocess.run([sys.executable, SCRIPT, "--cameras", CAMERAS_JSON, "--subject",
                              "S2", "--out", str(tmp_path / "x.yaml")], capture_output=True,
                             text=True)

@@ -407,7 +407,7 @@ def test_preprocess_crops_bgr_channel_for_channel():
 
 
 def test_count_flops_matches_bakeoff_budget():
-    # 18.46 GMAC with 17 channels in the bake-off; 20 channels add 2*3*256*64*64 MACs.
+    # 18.46 GMAC with 17 channels as measured; 20 channels add 2*3*256*64*64 MACs.
     flops = count_flops(TransFusionConfig())
     assert flops == pytest.approx(2 * (18.46e9 + 2 * 3 * 256 * 64 * 64), rel=2e-3)
     assert count_flops(TransFusionConfig(image_size=128)) == pytest.approx(6.82e9, rel=5e-3)

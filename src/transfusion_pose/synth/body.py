@@ -1,6 +1,6 @@
 """The synthetic human: proportions, forward kinematics to the 20 union joints, and solids.
 
-Joint semantics follow Human3.6M as used by TransFusion (reference §1.6): root = pelvis centre
+Joint semantics follow Human3.6M as used by TransFusion (official lib/dataset/joints_dataset.py union joints, multiview_h36m.py actual joints): root = pelvis centre
 (midpoint of the hips), belly = spine joint, neck = thorax / base of the neck between the
 shoulders, nose = centre of the face, head = head-top joint (a little below the skull top). The
 three union-only joints get positions too: thorax (upper chest, between belly and neck),

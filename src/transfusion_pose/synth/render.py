@@ -37,7 +37,7 @@ def image_grid(width, height):
 def crop_grid(center, side, size):
     """(size, size, 2) original-image positions of the pixels of a square crop.
 
-    This is the inverse of the official crop affine (reference §3.2): crop pixel x maps to
+    This is the inverse of the official crop affine (official lib/dataset/joints_dataset.py __getitem__): crop pixel x maps to
     center + (x - size/2) * side / size, so the rendered crop equals warpAffine of the image."""
     if side <= 0 or size <= 0:
         raise ValueError(f"crop_grid: side and size must be positive, got {side}, {size}")

@@ -4,7 +4,7 @@ A World is everything that stays fixed while a person moves: rig, room, occluder
 person's proportions and clothes, and each camera's image character. FrameRenderer renders a
 World in a Pose through every camera (caching rays and the static scene per camera), with 2-D
 joints and visibility per view. PairSampler draws a fresh World per sample and renders two crops
-of a rig pair around the root, the way the official pipeline crops real images (reference §3.1).
+of a rig pair around the root, the way the official pipeline crops real images (H36M-Toolbox generate_labels.py _infer_box).
 """
 from dataclasses import dataclass
 
@@ -19,7 +19,7 @@ from .rig_sampler import sample_rig
 from .scene import sample_scene, scene_bank
 from .visibility import joint_visibility
 
-# reference §3.1: a box 2 m wide and high around the root at the root's depth, in camera x/y
+# H36M-Toolbox generate_labels.py _infer_box: a box 2 m wide and high around the root at the root's depth, in camera x/y
 BOX_TOP_LEFT = (-1.0, -0.9)
 BOX_BOTTOM_RIGHT = (1.0, 1.1)
 
