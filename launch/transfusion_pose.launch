@@ -3,30 +3,35 @@
        rig, or ~pairs), the triangulation nodelet, static TFs of the rig file and optionally rviz.
        Inputs: the rig's image_topic / camera_info_topic per camera. Outputs: <camera>/keypoints,
        triangulation/skeleton, triangulation/markers, TF body_<id> and joint frames. -->
-  <arg name="rig" default="$(find transfusion_pose)/config/rigs/h36m_s9.yaml"/>
-  <arg name="model" default="$(find transfusion_pose)/models/transfusion_pose.pt"/>
-  <arg name="manager" default="transfusion_pose_manager"/>
-  <arg name="start_manager" default="true"/>
-  <arg name="rviz" default="false"/>
+  <arg name="rig" default="$(find transfusion_pose)/config/rigs/h36m_s9.yaml" doc="rig file (cameras, topics, intrinsics, poses, pairs)"/>
+  <arg name="model" default="$(find transfusion_pose)/models/transfusion_pose.pt" doc="exported TorchScript model (metadata inside)"/>
+  <arg name="manager" default="transfusion_pose_manager" doc="nodelet manager name"/>
+  <arg name="start_manager" default="true" doc="start the manager here (false: load into an existing one)"/>
+  <arg name="rviz" default="false" doc="start rviz with config/transfusion_pose.rviz"/>
   <!-- Tests pass the no-bond flag of nodelet load here (see the README). -->
-  <arg name="bond" default=""/>
-  <arg name="publish_rig_tf" default="true"/>
-  <arg name="threads" default="2"/>
-  <arg name="approximate_sync" default="true"/>
-  <arg name="queue_size" default="5"/>
-  <arg name="slop" default="0.02"/>
-  <arg name="image_transport" default="raw"/>
-  <arg name="subpixel" default="false"/>
-  <arg name="track_timeout" default="1.0"/>
-  <arg name="use_roi" default="false"/>
-  <arg name="sync_check_period" default="15.0"/>
-  <arg name="body_id" default="b0001"/>
-  <arg name="max_sync_diff" default="0.005"/>
-  <arg name="max_wait" default="0.15"/>
-  <arg name="camera_timeout" default="1.0"/>
-  <arg name="view_rule" default="weighted"/>
-  <arg name="intrinsics" default="camera_info"/>
-  <arg name="output" default="screen"/>
+  <!-- Defaults of one space: roslaunch lists an empty default as a required argument. -->
+  <arg name="bond" default=" " doc="extra nodelet load flags, e.g. --no-bond (tests)"/>
+  <arg name="publish_rig_tf" default="true" doc="publish the rig's camera poses as static TF (rig_tf_publisher.py)"/>
+  <arg name="threads" default="2" doc="torch intra-op threads of the pair nodelet"/>
+  <arg name="approximate_sync" default="true" doc="ApproximateTime (true) or ExactTime (false) sync of a pair's 4 inputs"/>
+  <arg name="queue_size" default="5" doc="message_filters queue size per input"/>
+  <arg name="slop" default="0.02" doc="ApproximateTime max interval, s"/>
+  <arg name="image_transport" default="raw" doc="image_transport of the inputs (raw, compressed where the plugin exists)"/>
+  <arg name="subpixel" default="false" doc="quadratic heatmap peak refinement (off in the official decoding)"/>
+  <arg name="track_timeout" default="1.0" doc="crop feedback: the last skeleton is used for this long, s"/>
+  <arg name="use_roi" default="false" doc="crop from /CAMERA/roi person boxes when fresh"/>
+  <arg name="sync_check_period" default="15.0" doc="warn when a pair's inputs never synchronise, every this many s"/>
+  <arg name="body_id" default="b0001" doc="skeleton id in messages and TF frame names"/>
+  <arg name="max_sync_diff" default="0.005" doc="keypoints within this many s are one instant"/>
+  <arg name="max_wait" default="0.15" doc="publish an instant after waiting this long for missing views, s"/>
+  <arg name="camera_timeout" default="1.0" doc="a camera silent this long is not waited for, s"/>
+  <arg name="view_rule" default="weighted" doc="triangulation view rule: weighted or official"/>
+  <arg name="intrinsics" default="camera_info" doc="intrinsics source of triangulation: camera_info or rig"/>
+  <arg name="precision" default="fp32"
+       doc="network precision: fp32 (exact), bf16 (AMX/AVX512-BF16 CPUs), auto"/>
+  <arg name="pairs" default=" "
+       doc="subset of the rig's pairs for this pair nodelet, e.g. [[cam1, cam3]] (empty: all)"/>
+  <arg name="output" default="screen" doc="node output: screen or log"/>
 
   <node if="$(arg start_manager)" pkg="nodelet" type="nodelet" name="$(arg manager)"
         args="manager" output="$(arg output)">
@@ -38,6 +43,8 @@
     <param name="rig" value="$(arg rig)"/>
     <param name="model" value="$(arg model)"/>
     <param name="threads" value="$(arg threads)"/>
+    <param name="precision" value="$(arg precision)"/>
+    <rosparam if="$(eval arg('pairs').strip() != '')" param="pairs" subst_value="true">$(arg pairs)</rosparam>
     <param name="approximate_sync" value="$(arg approximate_sync)"/>
     <param name="queue_size" value="$(arg queue_size)"/>
     <param name="slop" value="$(arg slop)"/>

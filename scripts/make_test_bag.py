@@ -140,6 +140,9 @@ def main():
     ap.add_argument("--rate", type=float, default=10.0, help="frames per second")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--width", type=int, help="resize every camera to this width (pixels)")
+    ap.add_argument("--rig-out", metavar="RIG",
+                    help="also write the rig the bag was rendered with (after --width) here, for "
+                         "replay.launch rig:=RIG")
     ap.add_argument("--motion", choices=MOTIONS, default="walk")
     ap.add_argument("--occluders", action="store_true", help="put 1-4 occluders in the scene")
     ap.add_argument("--roi", action="store_true",
@@ -161,6 +164,9 @@ def main():
     drop_to = args.frames - 1 if args.drop_to is None else args.drop_to
     if args.width:
         rig = scaled_rig(rig, args.width)
+    if args.rig_out:
+        from transfusion_pose.rig import save_rig
+        save_rig(rig, args.rig_out)
     skeleton_cls = skeleton_message_class()
     if skeleton_cls is None:
         print("make_test_bag: WARNING: transfusion_pose/Skeleton3D is not importable (build the "

@@ -35,3 +35,4 @@ cmake -S . -B build -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DPYTHON_EXECUTABLE=/usr/bin/python3 -DPython3_EXECUTABLE=/usr/bin/python3
 make -C build -j"$(nproc)"
 make -C build -j"$(nproc)" tests
+bash scripts/make_demo.sh

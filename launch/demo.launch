@@ -1,0 +1,21 @@
+<launch>
+  <!-- The demo: the shipped model on a bag made by scripts/make_demo.sh (setup.sh runs it): a
+       synthetic person walking among occluders, seen by the Human3.6M S9 rig at 480 px, played
+       in a loop into the graph with rviz once the model has loaded. Crops come from the bag's
+       person ROIs (use_roi), as a person detector would give them. -->
+  <arg name="demo_dir" default="$(find transfusion_pose)/build/demo"
+       doc="where make_demo.sh wrote demo.bag and rig.yaml"/>
+  <arg name="rviz" default="true" doc="start rviz"/>
+  <arg name="loop" default="true" doc="play the bag in a loop"/>
+  <arg name="use_roi" default="true" doc="crop from the bag's person ROIs"/>
+  <arg name="model" default="$(find transfusion_pose)/models/transfusion_pose.pt"
+       doc="exported TorchScript model"/>
+  <include file="$(find transfusion_pose)/launch/replay.launch">
+    <arg name="bag" value="$(arg demo_dir)/demo.bag"/>
+    <arg name="rig" value="$(arg demo_dir)/rig.yaml"/>
+    <arg name="model" value="$(arg model)"/>
+    <arg name="loop" value="$(arg loop)"/>
+    <arg name="rviz" value="$(arg rviz)"/>
+    <arg name="use_roi" value="$(arg use_roi)"/>
+  </include>
+</launch>

@@ -1,0 +1,78 @@
+#!/usr/bin/python3
+"""Play a bag into the transfusion_pose graph once the graph is ready, and leave no sim time.
+
+`rosbag play -d DELAY` guesses how long the model takes to load (5.6 s measured on 2 cores, and
+38 of 100 frames were lost at the default 2 s). This node instead waits until the pair nodelet
+advertises every camera's keypoints and the triangulation nodelet its skeleton (the model is
+loaded), and until every image topic of the rig has a subscriber, then runs `rosbag play --clock`
+with the given arguments. On shutdown it deletes /use_sim_time, which replay.launch set, so a live
+launch after it does not run on a stopped clock.
+
+Private parameters: ~bag (required), ~rig (required), ~play_args (extra rosbag play arguments,
+e.g. "--loop -r 0.5"), ~timeout (s to wait for the graph, default 120).
+"""
+import shlex
+import subprocess
+import sys
+import time
+
+import rosgraph
+import rospy
+import yaml
+
+
+def rig_topics(path):
+    with open(path) as f:
+        rig = yaml.safe_load(f)
+    cameras = rig.get("cameras") or []
+    fused = {name for pair in rig.get("pairs") or [] for name in pair}  # cameras with keypoints
+    return ([f"/{c['name']}/keypoints" for c in cameras if c["name"] in fused],
+            [c["image_topic"] for c in cameras if c["name"] in fused])
+
+
+def wait_for_graph(outputs, inputs, timeout):
+    """True once every output topic is advertised and every input topic has a subscriber."""
+    master = rosgraph.Master(rospy.get_name())
+    deadline = time.time() + timeout
+    missing = []
+    while not rospy.is_shutdown() and time.time() < deadline:
+        published, subscribed, _ = master.getSystemState()
+        advertised = {t for t, _ in published}
+        listened = {t for t, nodes in subscribed if nodes}
+        missing = [t for t in outputs if t not in advertised] + [t for t in inputs if t not in listened]
+        if not missing:
+            return True, []
+        time.sleep(0.2)
+    return False, missing
+
+
+def main():
+    rospy.init_node("play_when_ready")
+    bag, rig = rospy.get_param("~bag", ""), rospy.get_param("~rig", "")
+    if not bag or not rig:
+        rospy.logfatal("play_when_ready: ~bag and ~rig are required")
+        return 2
+    play_args = shlex.split(rospy.get_param("~play_args", ""))
+    timeout = float(rospy.get_param("~timeout", 120.0))
+    keypoints, images = rig_topics(rig)
+    rospy.on_shutdown(lambda: rosgraph.Master(rospy.get_name()).deleteParam("/use_sim_time")
+                      if rosgraph.Master(rospy.get_name()).hasParam("/use_sim_time") else None)
+    t0 = time.time()
+    ready, missing = wait_for_graph(keypoints + ["/triangulation/skeleton"], images, timeout)
+    if not ready:
+        rospy.logfatal("play_when_ready: the graph is not up after %.0f s (missing %s); not playing %s",
+                       timeout, ", ".join(missing), bag)
+        return 1
+    time.sleep(0.5)  # subscribers listed by the master connect a moment later
+    rospy.loginfo("play_when_ready: graph ready after %.1f s; playing %s", time.time() - t0, bag)
+    player = subprocess.Popen(["rosbag", "play", "--clock"] + play_args + [bag])
+    while player.poll() is None and not rospy.is_shutdown():
+        time.sleep(0.2)
+    if player.poll() is None:
+        player.terminate()
+        player.wait(5)
+    return player.returncode or 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
