@@ -1,6 +1,7 @@
 // Which square each view's network input is cut from: an external person ROI when one is fresh,
-// else the last triangulated 3D root projected with the reference box rule (the feedback loop),
-// else the full-frame square (at start, and once the track is older than track_timeout).
+// else the last 3D root (triangulated, or found by the person localiser when there was none)
+// projected with the reference box rule, else the full-frame square (at start without a
+// localiser, and once the track is older than track_timeout).
 #pragma once
 
 #include <Eigen/Core>
@@ -13,7 +14,7 @@
 
 namespace transfusion_pose {
 
-enum class CropSource { kFullFrame, kFeedback, kRoi, kGroundTruth };
+enum class CropSource { kFullFrame, kFeedback, kRoi, kGroundTruth, kLocaliser };
 std::string toString(CropSource source);
 
 struct CropPolicyOptions {
@@ -30,10 +31,16 @@ class CropPolicy {
   explicit CropPolicy(const CropPolicyOptions& options = {});
 
   // Times are seconds on any one clock (ROS stamps live, frame indices offline).
-  void setRoot(const Eigen::Vector3d& root_world, double time);
+  // origin: kFeedback for a triangulated root, kLocaliser for one from the person localiser
+  // (reported by choose() until the next root).
+  void setRoot(const Eigen::Vector3d& root_world, double time,
+               CropSource origin = CropSource::kFeedback);
   void setRoi(const std::string& camera_name, const cv::Rect2d& roi, double time);
   void reset();  // forget the track and all ROIs (bag loop, time jump)
   bool hasRoot() const { return has_root_; }
+  // A root fresh enough for `time` (within track_timeout): when false, the localiser should run.
+  bool tracking(double time) const;
+  const Eigen::Vector3d& root() const { return root_; }
 
   // The crop for `camera` at `time`; `source` (optional) says which rule chose it.
   Crop choose(const CameraModel& camera, int size, double time, CropSource* source = nullptr) const;
@@ -50,6 +57,7 @@ class CropPolicy {
   bool has_root_ = false;
   Eigen::Vector3d root_ = Eigen::Vector3d::Zero();
   double root_time_ = 0;
+  CropSource root_origin_ = CropSource::kFeedback;
   std::map<std::string, StampedRoi> rois_;
 };
 

@@ -16,6 +16,8 @@ std::string toString(CropSource source) {
       return "roi";
     case CropSource::kGroundTruth:
       return "gt";
+    case CropSource::kLocaliser:
+      return "localiser";
   }
   return "unknown";
 }
@@ -29,11 +31,17 @@ CropPolicy::CropPolicy(const CropPolicyOptions& options) : options_(options) {
   if (!(options_.min_side >= 0)) throw std::invalid_argument("CropPolicy: min_side must be >= 0");
 }
 
-void CropPolicy::setRoot(const Eigen::Vector3d& root_world, double time) {
+void CropPolicy::setRoot(const Eigen::Vector3d& root_world, double time, CropSource origin) {
   if (!root_world.allFinite() || !std::isfinite(time)) return;
   root_ = root_world;
   root_time_ = time;
+  root_origin_ = origin;
   has_root_ = true;
+}
+
+bool CropPolicy::tracking(double time) const {
+  // abs(): a bag loop makes the image older than the track, which is just as stale.
+  return has_root_ && std::abs(time - root_time_) <= options_.track_timeout;
 }
 
 void CropPolicy::setRoi(const std::string& camera_name, const cv::Rect2d& roi, double time) {
@@ -75,12 +83,11 @@ Crop CropPolicy::choose(const CameraModel& camera, int size, double time,
       // non-finite ROI: ignore it
     }
   }
-  // abs(): a bag loop makes the image older than the track, which is just as stale.
-  if (has_root_ && std::abs(time - root_time_) <= options_.track_timeout) {
+  if (tracking(time)) {
     try {
       const Crop crop = Crop::fromRoot(camera, root_, size);
       if (usable(crop, camera.width(), camera.height())) {
-        report(CropSource::kFeedback);
+        report(root_origin_);
         return crop;
       }
     } catch (const std::exception&) {

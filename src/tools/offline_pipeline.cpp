@@ -22,6 +22,7 @@
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/evaluation.h"
 #include "transfusion_pose/network.h"
+#include "transfusion_pose/person_localiser.h"
 #include "transfusion_pose/pipeline.h"
 #include "transfusion_pose/pose_file.h"
 #include "transfusion_pose/rig.h"
@@ -35,7 +36,8 @@ const char* kUsage =
     "usage: offline_pipeline --rig RIG.yaml --frames DIR --model M.pt --out OUT.json\n"
     "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
     "                        [--subpixel] [--view-rule weighted|official] [--limit N]\n"
-    "                        [--precision fp32|bf16|auto]\n"
+    "                        [--precision fp32|bf16|auto] [--localiser L.pt]\n"
+    "                        [--localiser-every N]\n"
     "\n"
     "Runs pair fusion + triangulation on DIR/<camera name>/<frame id>.{png,jpg} for every camera\n"
     "of the rig and writes OUT.json (world_frame, joint_names, frames[id, joints_3d (m),\n"
@@ -48,6 +50,9 @@ const char* kUsage =
     "  --crop MODE    gt: box from the ground-truth root (the paper's protocol; needs --gt);\n"
     "                 feedback (default): from the previous frame's triangulated root, full frame\n"
     "                 when there is none; full: always the full-frame square\n"
+    "  --localiser L  person localiser model (models/localiser.pt): with --crop feedback it\n"
+    "                 finds the person when there is no track (first frame, track lost)\n"
+    "  --localiser-every N  also run it every N frames to confirm the track (default 0: never)\n"
     "  --threads N    torch intra-op threads (default 2)\n"
     "  --precision P  network precision: fp32 (default, the exact path), bf16 (AMX/AVX512-BF16;\n"
     "                 emulated and slow elsewhere), auto (bf16 where the CPU has it)\n"
@@ -58,6 +63,8 @@ const char* kUsage =
 struct Args {
   std::string rig, frames, model, out, gt, crop = "feedback", view_rule = "weighted";
   std::string precision = tp::precisionName(tp::Network::Options().precision);
+  std::string localiser;
+  int localiser_every = 0;
   int threads = 2;
   int limit = -1;
   bool subpixel = false;
@@ -113,6 +120,10 @@ Args parseArgs(int argc, char** argv) {
       args.limit = parseInt(flag, value);
     else if (flag == "--precision")
       args.precision = value;
+    else if (flag == "--localiser")
+      args.localiser = value;
+    else if (flag == "--localiser-every")
+      args.localiser_every = parseInt(flag, value);
     else
       usageError("unknown argument '" + flag + "'");
   }
@@ -126,6 +137,9 @@ Args parseArgs(int argc, char** argv) {
   if (args.view_rule != "weighted" && args.view_rule != "official")
     usageError("--view-rule: expected weighted or official, got '" + args.view_rule + "'");
   if (args.threads < 1) usageError("--threads: must be >= 1");
+  if (args.localiser_every < 0) usageError("--localiser-every: must be >= 0");
+  if (!args.localiser.empty() && args.crop != "feedback")
+    usageError("--localiser: only with --crop feedback");
   try {
     tp::parsePrecision(args.precision);
   } catch (const std::exception& e) {
@@ -215,6 +229,12 @@ int main(int argc, char** argv) {
     tp::CropPolicyOptions crop_options;
     crop_options.track_timeout = 1.0;  // frame-index clock: only the previous frame's root
     tp::CropPolicy policy(crop_options);
+    std::unique_ptr<tp::PersonLocaliser> localiser;
+    if (!args.localiser.empty()) localiser = std::make_unique<tp::PersonLocaliser>(args.localiser);
+    std::vector<const tp::CameraModel*> camera_ptrs;
+    for (const auto& c : cameras) camera_ptrs.push_back(&c);
+    int localiser_runs = 0, localiser_locks = 0;
+    double localiser_ms = 0;
 
     tp::PoseFile out;
     out.world_frame = rig.world_frame;
@@ -245,12 +265,39 @@ int main(int argc, char** argv) {
             cv::imread(path->second, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION);
         if (frame_images[c].empty()) throw std::runtime_error(path->second + ": cannot read image");
         views[c].image = &frame_images[c];
+      }
+      const double t = static_cast<double>(f);
+      const bool confirm = args.localiser_every > 0 && f % args.localiser_every == 0;
+      if (localiser && (!policy.tracking(t) || confirm)) {
+        // Where is the person? Every view with an image, triangulated; a confirmation only
+        // replaces the track when the localiser's root is far from it.
+        std::vector<cv::Mat> frames;
+        std::vector<const tp::CameraModel*> seen;
+        for (size_t c = 0; c < rig.cameras.size(); ++c)
+          if (!frame_images[c].empty()) {
+            frames.push_back(frame_images[c]);
+            seen.push_back(camera_ptrs[c]);
+          }
+        const auto t0 = std::chrono::steady_clock::now();
+        const auto roots = localiser->locate(frames, seen);
+        localiser_ms +=
+            std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                .count();
+        ++localiser_runs;
+        if (!roots.empty() && (!policy.tracking(t) || (roots[0].position - policy.root()).norm() >
+                                                          localiser->options().merge_distance)) {
+          policy.setRoot(roots[0].position, t, tp::CropSource::kLocaliser);
+          ++localiser_locks;
+        }
+      }
+      for (size_t c = 0; c < rig.cameras.size(); ++c) {
+        if (frame_images[c].empty()) continue;
         if (args.crop == "gt")
           views[c].crop = tp::Crop::fromRoot(cameras[c], truth->joints_3d[0], image_size);
         else if (args.crop == "full")
           views[c].crop = tp::Crop::fullFrame(cameras[c].width(), cameras[c].height(), image_size);
         else
-          views[c].crop = policy.choose(cameras[c], image_size, static_cast<double>(f));
+          views[c].crop = policy.choose(cameras[c], image_size, t);
       }
       const tp::FrameOutput result = pipeline.process(views);
       fusion_ms += result.fusion_ms;
@@ -296,6 +343,10 @@ int main(int argc, char** argv) {
     line["processed_frames"] = ids.size();
     line["missing_images"] = missing_images;
     line["crop"] = args.crop;
+    line["localiser_runs"] = localiser_runs;
+    line["localiser_locks"] = localiser_locks;
+    line["localiser_ms_per_view"] =
+        localiser_runs > 0 ? localiser_ms / (localiser_runs * double(rig.cameras.size())) : 0.0;
     line["fusion_ms_mean"] = fusion_ms / ids.size();
     line["triangulation_ms_mean"] = triangulation_ms / ids.size();
     line["frames_per_s"] = ids.size() / std::max(elapsed, 1e-9);

@@ -479,3 +479,25 @@ TEST(PoseFile, RoundTripsAndEvaluatesMpjpeAndJdr) {
     EXPECT_NE(std::string(e.what()).find("bad.json: frame 4"), std::string::npos) << e.what();
   }
 }
+
+TEST(CropPolicy, LocaliserRootsAreReportedAndTrackingTimesOut) {
+  const auto cameras = rigCameras(Eigen::Isometry3d::Identity());
+  tp::CropPolicyOptions options;
+  options.track_timeout = 1.0;
+  tp::CropPolicy policy(options);
+  const Eigen::Vector3d root(0.1, 0.2, 0.95);
+  EXPECT_FALSE(policy.tracking(0.0));
+  policy.setRoot(root, 10.0, tp::CropSource::kLocaliser);
+  EXPECT_TRUE(policy.tracking(10.5));
+  EXPECT_FALSE(policy.tracking(11.5));
+  EXPECT_FALSE(policy.tracking(8.0));  // a bag loop: older images are just as stale
+  tp::CropSource source = tp::CropSource::kFullFrame;
+  const tp::Crop crop = policy.choose(cameras[0], kImageSize, 10.2, &source);
+  EXPECT_EQ(source, tp::CropSource::kLocaliser);
+  EXPECT_EQ(tp::toString(source), "localiser");
+  EXPECT_DOUBLE_EQ(crop.side(), tp::Crop::fromRoot(cameras[0], root, kImageSize).side());
+  policy.setRoot(root, 10.4);  // then a triangulated root: feedback again
+  policy.choose(cameras[0], kImageSize, 10.5, &source);
+  EXPECT_EQ(source, tp::CropSource::kFeedback);
+  EXPECT_TRUE(policy.root().isApprox(root));
+}

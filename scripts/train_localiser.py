@@ -1,0 +1,14 @@
+#!/usr/bin/python3
+"""Thin CLI around transfusion_pose.localiser_train.main (see --help)."""
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
+
+from transfusion_pose.cpu import reexec_with_fast_blas  # noqa: E402
+
+reexec_with_fast_blas()  # before numpy/torch load OpenBLAS
+from transfusion_pose.localiser_train import main  # noqa: E402
+
+if __name__ == "__main__":
+    sys.exit(main())
