@@ -4,6 +4,8 @@
        Inputs: the rig's image_topic / camera_info_topic per camera. Outputs: <camera>/keypoints,
        triangulation/skeleton, triangulation/markers, TF body_<id> and joint frames. -->
   <arg name="rig" default="$(find transfusion_pose)/config/rigs/h36m_s9.yaml" doc="rig file (cameras, topics, intrinsics, poses, pairs)"/>
+  <arg name="localiser" default="$(find transfusion_pose)/models/localiser.pt"
+       doc="person localiser model (finds the person with no ROI and no track); a space: none"/>
   <arg name="model" default="$(find transfusion_pose)/models/transfusion_pose.pt" doc="exported TorchScript model (metadata inside)"/>
   <arg name="manager" default="transfusion_pose_manager" doc="nodelet manager name"/>
   <arg name="start_manager" default="true" doc="start the manager here (false: load into an existing one)"/>
@@ -44,6 +46,7 @@
     <param name="model" value="$(arg model)"/>
     <param name="threads" value="$(arg threads)"/>
     <param name="precision" value="$(arg precision)"/>
+    <param name="localiser" value="$(eval arg('localiser').strip())"/>
     <rosparam if="$(eval arg('pairs').strip() != '')" param="pairs" subst_value="true">$(arg pairs)</rosparam>
     <param name="approximate_sync" value="$(arg approximate_sync)"/>
     <param name="queue_size" value="$(arg queue_size)"/>

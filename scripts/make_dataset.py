@@ -36,6 +36,10 @@ def main():
     ap.add_argument("--motion", choices=MOTIONS, help="one smooth motion instead of random poses")
     ap.add_argument("--rate", type=float, default=10.0, help="frame rate for stamps/motion (Hz)")
     ap.add_argument("--start", type=float, default=1000.0, help="stamp of the first frame (s)")
+    ap.add_argument("--absent", type=int, nargs=2, metavar=("FROM", "TO"),
+                    help="frames FROM..TO (inclusive) without the person: it walks out of every "
+                         "view (moved far outside the room); those frames have images but no "
+                         "ground truth, and are listed in DIR/absent.json")
     args = ap.parse_args()
     if args.frames < 1 or args.rate <= 0:
         ap.error("--frames must be >= 1 and --rate > 0")
@@ -53,9 +57,22 @@ def main():
     poses = (motion_poses(rng, world, args.motion, args.frames, args.rate) if args.motion
              else random_poses(rng, world, args.frames))
     renderer = FrameRenderer(world)
+    absent = set(range(args.absent[0], args.absent[1] + 1)) if args.absent else set()
+    absent_ids = []
     with DatasetWriter(args.out, rig) as writer:
         for i, pose in enumerate(tqdm(poses, desc="rendering", unit="frame")):
-            writer.add(i, args.start + i / args.rate, renderer.render(pose, rng))
+            if i in absent:
+                # 100 m away, behind the room's walls: nobody in any view.
+                pose.root_xy = (pose.root_xy[0] + 100.0, pose.root_xy[1])
+            frame = renderer.render(pose, rng)
+            if i in absent:
+                absent_ids.append(writer.add_images_only(i, frame))
+            else:
+                writer.add(i, args.start + i / args.rate, frame)
+    if args.absent:
+        import json
+        with open(os.path.join(args.out, "absent.json"), "w") as f:
+            json.dump({"absent_frames": absent_ids}, f)
     print(f"wrote {args.frames} frames x {len(rig.cameras)} cameras to {args.out}")
 
 

@@ -37,6 +37,7 @@
 #include "transfusion_pose/Skeleton3D.h"
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/network.h"
+#include "transfusion_pose/person_localiser.h"
 #include "transfusion_pose/pipeline.h"
 #include "transfusion_pose/rig.h"
 #include "transfusion_pose/skeleton.h"
@@ -91,7 +92,8 @@ class PairFusionNodelet : public nodelet::Nodelet {
     uint64_t window_synced = 0;
     bool not_synchronising = false;
     // Timing, guarded by stats_mutex_.
-    RunningStats inference_ms, total_ms, latency_ms;
+    RunningStats inference_ms, total_ms, latency_ms, localiser_ms;
+    uint64_t localiser_runs = 0, localiser_locks = 0;
   };
 
   void onInit() override;
@@ -125,6 +127,8 @@ class PairFusionNodelet : public nodelet::Nodelet {
   std::vector<std::unique_ptr<Pair>> pairs_;
   std::shared_ptr<Network> network_;
   std::unique_ptr<PairFusion> fusion_;
+  std::unique_ptr<PersonLocaliser> localiser_;  // none: full frame until a skeleton exists
+  std::string localiser_path_;
 
   std::unique_ptr<image_transport::ImageTransport> it_;
   std::unique_ptr<tf2_ros::Buffer> tf_buffer_;
@@ -179,6 +183,7 @@ bool PairFusionNodelet::readParameters() {
   if (precision_ == Precision::kBFloat16 && !bf16Support().native) {
     NODELET_WARN("~precision: bf16 requested, but %s", bf16Support().detail.c_str());
   }
+  pnh.param("localiser", localiser_path_, std::string());
   pnh.param("approximate_sync", approximate_sync_, true);
   pnh.param("queue_size", queue_size_, 5);
   pnh.param("slop", slop_, 0.02);
@@ -265,6 +270,14 @@ void PairFusionNodelet::onInit() {
   } catch (const std::exception& e) {
     NODELET_FATAL("~model: %s", e.what());
     return;
+  }
+  if (!localiser_path_.empty()) {
+    try {
+      localiser_ = std::make_unique<PersonLocaliser>(localiser_path_);
+    } catch (const std::exception& e) {
+      NODELET_FATAL("~localiser: %s", e.what());
+      return;
+    }
   }
   NODELET_INFO("loaded %s (%d px, gpe frame %s, %s), %zu pair(s)", model_path_.c_str(),
                fusion_->imageSize(), network_->metadata().gpe_frame.c_str(),
@@ -497,13 +510,34 @@ void PairFusionNodelet::process(Pair& pair, const ImageConstPtr images[2],
     }
     inputs[v].image = &cv_images[v]->image;
     inputs[v].camera = &models[v];
+  }
+  const double stamp = images[0]->header.stamp.toSec();
+  if (localiser_) {
+    bool tracking = false;
+    {
+      std::lock_guard<std::mutex> lock(policy_mutex_);
+      tracking = policy_->tracking(stamp);
+    }
+    if (!tracking) {
+      // No ROI rule applies and no fresh skeleton: find the person in the pair's full frames.
+      const auto roots =
+          localiser_->locate({cv_images[0]->image, cv_images[1]->image}, {&models[0], &models[1]});
+      std::lock_guard<std::mutex> lock(policy_mutex_);
+      if (!roots.empty()) policy_->setRoot(roots[0].position, stamp, CropSource::kLocaliser);
+      std::lock_guard<std::mutex> stats(stats_mutex_);
+      ++pair.localiser_runs;
+      pair.localiser_locks += roots.empty() ? 0 : 1;
+      pair.localiser_ms.add(localiser_->lastMs());
+    }
+  }
+  for (int v = 0; v < 2; ++v) {
     CropSource source;
     {
       std::lock_guard<std::mutex> lock(policy_mutex_);
       inputs[v].crop = policy_->choose(models[v], size, images[v]->header.stamp.toSec(), &source);
     }
     std::lock_guard<std::mutex> lock(stats_mutex_);
-    camera.crop_source = toString(source);
+    cameras_[pair.cam[v]]->crop_source = toString(source);
   }
 
   const bool want_heatmaps = cameras_[pair.cam[0]]->heatmap_pub.getNumSubscribers() > 0 ||
@@ -654,6 +688,9 @@ void PairFusionNodelet::diagnose(const Pair& pair,
   status.add("processing ms (mean)", pair.total_ms.mean());
   status.add("latency ms stamp to keypoints (mean)", pair.latency_ms.mean());
   status.add("latency ms stamp to keypoints (max)", pair.latency_ms.max());
+  status.add("localiser runs", pair.localiser_runs);
+  status.add("localiser locks", pair.localiser_locks);
+  status.add("localiser ms per view (mean)", pair.localiser_ms.mean());
   status.add("crop source " + a.rig.name, a.crop_source);
   status.add("crop source " + b.rig.name, b.crop_source);
 }

@@ -256,11 +256,11 @@ def pooled(files, prefixes):
 
 
 def run_pipeline(binary, bench_dir, model, out_json, crop="gt", threads=2, timeout=None,
-                 precision="fp32"):
+                 precision="fp32", extra_args=()):
     """Run offline_pipeline; -> (the JSON summary line it prints, wall seconds)."""
     cmd = [binary, "--rig", os.path.join(bench_dir, "rig.yaml"), "--frames", bench_dir,
            "--model", model, "--out", out_json, "--gt", os.path.join(bench_dir, "gt.json"),
-           "--crop", crop, "--threads", str(threads), "--precision", precision]
+           "--crop", crop, "--threads", str(threads), "--precision", precision, *extra_args]
     print("+ " + " ".join(cmd), flush=True)
     t0 = time.time()
     res = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

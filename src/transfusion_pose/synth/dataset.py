@@ -59,6 +59,15 @@ class DatasetWriter:
                             "joints_3d": joints.round(6).tolist(), "views": views})
         return fid
 
+    def add_images_only(self, index, frame):
+        """Write a frame's images without ground truth (a frame without the person)."""
+        fid = frame_id(index)
+        for name, view in frame["views"].items():
+            path = os.path.join(self.out_dir, name, fid + ".png")
+            if not cv2.imwrite(path, view["image"]):
+                raise ValueError(f"DatasetWriter: cannot write {path}")
+        return fid
+
     def close(self):
         doc = {"world_frame": self.rig.world_frame, "joint_names": list(JOINTS),
                "frames": self.frames}
