@@ -93,7 +93,7 @@ class PairFusionNodelet : public nodelet::Nodelet {
     bool not_synchronising = false;
     // Timing, guarded by stats_mutex_.
     RunningStats inference_ms, total_ms, latency_ms, localiser_ms;
-    uint64_t localiser_runs = 0, localiser_locks = 0;
+    uint64_t localiser_runs = 0, localiser_locks = 0, localiser_nobody = 0;
   };
 
   void onInit() override;
@@ -522,12 +522,33 @@ void PairFusionNodelet::process(Pair& pair, const ImageConstPtr images[2],
       // No ROI rule applies and no fresh skeleton: find the person in the pair's full frames.
       const auto roots =
           localiser_->locate({cv_images[0]->image, cv_images[1]->image}, {&models[0], &models[1]});
-      std::lock_guard<std::mutex> lock(policy_mutex_);
-      if (!roots.empty()) policy_->setRoot(roots[0].position, stamp, CropSource::kLocaliser);
-      std::lock_guard<std::mutex> stats(stats_mutex_);
-      ++pair.localiser_runs;
-      pair.localiser_locks += roots.empty() ? 0 : 1;
-      pair.localiser_ms.add(localiser_->lastMs());
+      {
+        std::lock_guard<std::mutex> lock(policy_mutex_);
+        if (!roots.empty()) policy_->setRoot(roots[0].position, stamp, CropSource::kLocaliser);
+        std::lock_guard<std::mutex> stats(stats_mutex_);
+        ++pair.localiser_runs;
+        pair.localiser_locks += roots.empty() ? 0 : 1;
+        pair.localiser_nobody += roots.empty() ? 1 : 0;
+        pair.localiser_ms.add(localiser_->lastMs());
+      }
+      if (roots.empty()) {
+        // Nobody in view: no inference (a full-frame guess would feed a ghost skeleton back
+        // into the crops). The keypoints go out all invalid, so triangulation hears both
+        // cameras at this stamp and publishes an instant without joints.
+        for (int v = 0; v < 2; ++v) {
+          Camera& camera = *cameras_[pair.cam[v]];
+          Keypoints2D msg = toKeypoints(
+              std::vector<Joint2D>(kNumJoints), Crop::fullFrame(1, 1, size), camera.rig.name,
+              static_cast<int>(images[v]->width), static_cast<int>(images[v]->height));
+          msg.crop = sensor_msgs::RegionOfInterest();
+          msg.header = images[v]->header;
+          camera.keypoints_pub.publish(msg);
+          std::lock_guard<std::mutex> stats(stats_mutex_);
+          camera.crop_source = "nobody (localiser)";
+        }
+        ++pair.processed;
+        return;
+      }
     }
   }
   for (int v = 0; v < 2; ++v) {
@@ -690,6 +711,7 @@ void PairFusionNodelet::diagnose(const Pair& pair,
   status.add("latency ms stamp to keypoints (max)", pair.latency_ms.max());
   status.add("localiser runs", pair.localiser_runs);
   status.add("localiser locks", pair.localiser_locks);
+  status.add("localiser found nobody", pair.localiser_nobody);
   status.add("localiser ms per view (mean)", pair.localiser_ms.mean());
   status.add("crop source " + a.rig.name, a.crop_source);
   status.add("crop source " + b.rig.name, b.crop_source);

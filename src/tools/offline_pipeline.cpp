@@ -47,7 +47,9 @@ const char* kUsage =
     "                 frame, no alignment: overall, per joint, on frames with occluded joints) "
     "and\n"
     "                 JDR (2D joints within 0.5 * image_size / 10 original pixels of the truth)\n"
-    "  --crop MODE    gt: box from the ground-truth root (the paper's protocol; needs --gt);\n"
+    "  --crop MODE    gt: box from the ground-truth root (the paper's protocol; needs --gt; "
+    "frames\n"
+    "                 without ground truth are skipped, counted in frames_without_gt);\n"
     "                 feedback (default): from the previous frame's triangulated root, full frame\n"
     "                 when there is none; full: always the full-frame square\n"
     "  --localiser L  person localiser model (models/localiser.pt): with --crop feedback it\n"
@@ -233,7 +235,7 @@ int main(int argc, char** argv) {
     if (!args.localiser.empty()) localiser = std::make_unique<tp::PersonLocaliser>(args.localiser);
     std::vector<const tp::CameraModel*> camera_ptrs;
     for (const auto& c : cameras) camera_ptrs.push_back(&c);
-    int localiser_runs = 0, localiser_locks = 0;
+    int localiser_runs = 0, localiser_locks = 0, localiser_nobody = 0, frames_without_gt = 0;
     double localiser_ms = 0;
 
     tp::PoseFile out;
@@ -249,9 +251,13 @@ int main(int argc, char** argv) {
       std::vector<tp::ViewInput> views(rig.cameras.size());
       const tp::FrameRecord* truth = nullptr;
       if (args.crop == "gt") {
+        // A frame without ground truth (nobody there, make_dataset.py --absent) has no GT box:
+        // it is skipped and counted.
         const auto it = gt_frames.find(id);
-        if (it == gt_frames.end() || it->second->joints_3d.empty())
-          throw std::runtime_error(args.gt + ": no joints_3d for frame " + id + " (--crop gt)");
+        if (it == gt_frames.end() || it->second->joints_3d.empty()) {
+          ++frames_without_gt;
+          continue;
+        }
         truth = it->second;
       }
       for (size_t c = 0; c < rig.cameras.size(); ++c) {
@@ -268,6 +274,7 @@ int main(int argc, char** argv) {
       }
       const double t = static_cast<double>(f);
       const bool confirm = args.localiser_every > 0 && f % args.localiser_every == 0;
+      bool nobody = false;
       if (localiser && (!policy.tracking(t) || confirm)) {
         // Where is the person? Every view with an image, triangulated; a confirmation only
         // replaces the track when the localiser's root is far from it.
@@ -284,14 +291,21 @@ int main(int argc, char** argv) {
             std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
                 .count();
         ++localiser_runs;
-        if (!roots.empty() && (!policy.tracking(t) || (roots[0].position - policy.root()).norm() >
-                                                          localiser->options().merge_distance)) {
+        if (roots.empty()) {
+          // Nobody in view: no crop to cut, and a full-frame guess would only feed a ghost
+          // skeleton back into the crops. The frame gets no skeleton; the track, if any, ends.
+          policy.reset();
+          nobody = true;
+          ++localiser_nobody;
+        } else if (!policy.tracking(t) || (roots[0].position - policy.root()).norm() >
+                                              localiser->options().merge_distance) {
           policy.setRoot(roots[0].position, t, tp::CropSource::kLocaliser);
           ++localiser_locks;
         }
       }
       for (size_t c = 0; c < rig.cameras.size(); ++c) {
-        if (frame_images[c].empty()) continue;
+        if (nobody) views[c].image = nullptr;  // no view: nothing to fuse or triangulate
+        if (frame_images[c].empty() || nobody) continue;
         if (args.crop == "gt")
           views[c].crop = tp::Crop::fromRoot(cameras[c], truth->joints_3d[0], image_size);
         else if (args.crop == "full")
@@ -343,8 +357,10 @@ int main(int argc, char** argv) {
     line["processed_frames"] = ids.size();
     line["missing_images"] = missing_images;
     line["crop"] = args.crop;
+    line["frames_without_gt"] = frames_without_gt;
     line["localiser_runs"] = localiser_runs;
     line["localiser_locks"] = localiser_locks;
+    line["localiser_nobody"] = localiser_nobody;
     line["localiser_ms_per_view"] =
         localiser_runs > 0 ? localiser_ms / (localiser_runs * double(rig.cameras.size())) : 0.0;
     line["fusion_ms_mean"] = fusion_ms / ids.size();

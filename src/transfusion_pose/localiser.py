@@ -119,10 +119,12 @@ def decode_peaks(heatmap, scale, threshold=0.3, max_peaks=3):
 
 
 def focal_loss(logits, target, alpha=2.0, beta=4.0):
-    """CenterNet's penalty-reduced focal loss on a Gaussian target (one peak per view at most),
+    """CenterNet's penalty-reduced focal loss on a Gaussian target (one peak per view at most):
+    the positive is the target's peak cell (the root is between cells, so the peak is below 1),
     normalised by the number of peaks (at least 1)."""
     p = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
-    pos = target.ge(0.999).float()
+    peak = target.amax(dim=(-2, -1), keepdim=True)
+    pos = ((target >= peak) & (peak > 0)).float()
     pos_loss = -torch.log(p) * (1 - p) ** alpha * pos
     neg_loss = -torch.log(1 - p) * p ** alpha * (1 - target) ** beta * (1 - pos)
     return (pos_loss.sum() + neg_loss.sum()) / pos.sum().clamp(min=1.0)

@@ -88,3 +88,13 @@ def test_tiny_render_train_export(tmp_path):
     assert len(s) == len(r) == len(v) == len(c) >= 2
     again = lt.render_sample(0, 0)[0]
     assert np.array_equal(c, again)  # a pure function of (seed, index)
+
+
+def test_focal_loss_has_a_positive_when_the_root_is_between_cells():
+    # The root between four cells: no target value reaches 1, the peak cell is still positive.
+    target = torch.from_numpy(loc.root_target((83.5, 83.5), 1.0, True))[None, None]  # cell 20.5
+    assert float(target.max()) < 0.9
+    flat = torch.full_like(target, -9.0)  # "nobody here" everywhere
+    assert float(loc.focal_loss(flat, target)) > 1.0  # missing the person costs
+    empty = torch.zeros_like(target)
+    assert float(loc.focal_loss(flat, empty)) < 0.01
