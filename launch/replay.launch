@@ -12,6 +12,8 @@
        doc="rig file of the cameras in the bag"/>
   <arg name="model" default="$(find transfusion_pose)/models/transfusion_pose.pt"
        doc="exported TorchScript model"/>
+  <arg name="localiser" default="$(find transfusion_pose)/models/localiser.pt"
+       doc="person localiser model (no ROI and no track: find the person); a space: none"/>
   <arg name="rviz" default="false" doc="start rviz with config/transfusion_pose.rviz"/>
   <!-- Defaults of one space: roslaunch lists an empty default as a required argument. -->
   <arg name="bond" default=" " doc="extra nodelet load flags, e.g. --no-bond (tests)"/>
@@ -48,6 +50,7 @@
     <arg name="publish_rig_tf" value="$(arg publish_rig_tf)"/>
     <arg name="threads" value="$(arg threads)"/>
     <arg name="precision" value="$(arg precision)"/>
+    <arg name="localiser" value="$(arg localiser)"/>
     <arg name="use_roi" value="$(arg use_roi)"/>
     <arg name="max_wait" value="$(arg max_wait)"/>
     <arg name="camera_timeout" value="$(arg camera_timeout)"/>

@@ -45,6 +45,9 @@ start = header_size + 12 * ncolors
 rows = np.frombuffer(raw[start:start + bytes_per_line * height], dtype=np.uint8)
 pixels = rows.reshape(height, bytes_per_line)[:, :4 * width].reshape(height, width, 4)
 bgr = pixels[:, :, :3] if byte_order == 0 else pixels[:, :, 3:0:-1]  # LSBFirst: B G R X
+ys, xs = np.nonzero(bgr.any(axis=2))  # the rviz window on the black root window
+if ys.size:
+    bgr = bgr[:ys.max() + 1, :xs.max() + 1]
 cv2.imwrite(sys.argv[2], np.ascontiguousarray(bgr))
 EOF_PY
 grep -E "graph ready|ERROR|FATAL" "$TMP/launch.log" | head -5 || true

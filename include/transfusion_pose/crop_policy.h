@@ -36,7 +36,10 @@ class CropPolicy {
   void setRoot(const Eigen::Vector3d& root_world, double time,
                CropSource origin = CropSource::kFeedback);
   void setRoi(const std::string& camera_name, const cv::Rect2d& roi, double time);
-  void reset();  // forget the track and all ROIs (bag loop, time jump)
+  void reset();      // forget the track and all ROIs (bag loop, time jump)
+  void clearRoot();  // forget the track only (the localiser found nobody)
+  // An external ROI of `camera` fresh enough for `time` (the ROI rule applies).
+  bool hasRoi(const std::string& camera_name, double time) const;
   bool hasRoot() const { return has_root_; }
   // A root fresh enough for `time` (within track_timeout): when false, the localiser should run.
   bool tracking(double time) const;

@@ -34,6 +34,9 @@ struct PersonLocaliserOptions {
   double support_radius = 0.06;   // a view supports a root whose projection lies this close to one
                                   // of its peaks, as a fraction of the frame's longer side
   double merge_distance = 0.5;    // m: roots closer than this are one person
+  // s: while tracking, the localiser still runs this often, so a lost person ends the track and
+  // a jump to another place re-seeds it (0.5 s measured on the walking sequence; 0: never).
+  double confirm_period = 0.5;
 };
 
 // Peaks of a probability heatmap [h x w] row-major (3x3 local maxima above threshold, best

@@ -57,6 +57,13 @@ void CropPolicy::reset() {
   rois_.clear();
 }
 
+void CropPolicy::clearRoot() { has_root_ = false; }
+
+bool CropPolicy::hasRoi(const std::string& camera_name, double time) const {
+  const auto roi = rois_.find(camera_name);
+  return roi != rois_.end() && std::abs(time - roi->second.time) <= options_.roi_timeout;
+}
+
 bool CropPolicy::usable(const Crop& crop, int width, int height) const {
   const cv::Rect2d box = crop.box();
   if (!std::isfinite(box.x) || !std::isfinite(box.y) || !std::isfinite(box.width)) return false;

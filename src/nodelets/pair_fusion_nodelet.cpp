@@ -94,6 +94,7 @@ class PairFusionNodelet : public nodelet::Nodelet {
     // Timing, guarded by stats_mutex_.
     RunningStats inference_ms, total_ms, latency_ms, localiser_ms;
     uint64_t localiser_runs = 0, localiser_locks = 0, localiser_nobody = 0;
+    double localiser_time = 0;  // stamp of the last localiser run (worker thread only)
   };
 
   void onInit() override;
@@ -514,17 +515,29 @@ void PairFusionNodelet::process(Pair& pair, const ImageConstPtr images[2],
   const double stamp = images[0]->header.stamp.toSec();
   if (localiser_) {
     bool tracking = false;
+    Eigen::Vector3d track = Eigen::Vector3d::Zero();
+    bool rois = false;
     {
       std::lock_guard<std::mutex> lock(policy_mutex_);
       tracking = policy_->tracking(stamp);
+      track = policy_->root();
+      rois = policy_->hasRoi(models[0].name(), stamp) && policy_->hasRoi(models[1].name(), stamp);
     }
-    if (!tracking) {
-      // No ROI rule applies and no fresh skeleton: find the person in the pair's full frames.
+    const double period = localiser_->options().confirm_period;
+    const bool confirm = tracking && period > 0 && std::abs(stamp - pair.localiser_time) >= period;
+    if (!rois && (!tracking || confirm)) {
+      // No fresh ROIs or skeleton (or time to confirm the skeleton): find the person in the pair's
+      // full frames.
       const auto roots =
           localiser_->locate({cv_images[0]->image, cv_images[1]->image}, {&models[0], &models[1]});
+      pair.localiser_time = stamp;
       {
         std::lock_guard<std::mutex> lock(policy_mutex_);
-        if (!roots.empty()) policy_->setRoot(roots[0].position, stamp, CropSource::kLocaliser);
+        if (roots.empty())
+          policy_->clearRoot();  // nobody: the track ends
+        else if (!tracking ||
+                 (roots[0].position - track).norm() > localiser_->options().merge_distance)
+          policy_->setRoot(roots[0].position, stamp, CropSource::kLocaliser);
         std::lock_guard<std::mutex> stats(stats_mutex_);
         ++pair.localiser_runs;
         pair.localiser_locks += roots.empty() ? 0 : 1;

@@ -54,7 +54,8 @@ const char* kUsage =
     "                 when there is none; full: always the full-frame square\n"
     "  --localiser L  person localiser model (models/localiser.pt): with --crop feedback it\n"
     "                 finds the person when there is no track (first frame, track lost)\n"
-    "  --localiser-every N  also run it every N frames to confirm the track (default 0: never)\n"
+    "  --localiser-every N  also run it every N frames to confirm the track: nobody ends it, a\n"
+    "                 root elsewhere re-seeds it (default 5; 0: never)\n"
     "  --threads N    torch intra-op threads (default 2)\n"
     "  --precision P  network precision: fp32 (default, the exact path), bf16 (AMX/AVX512-BF16;\n"
     "                 emulated and slow elsewhere), auto (bf16 where the CPU has it)\n"
@@ -66,7 +67,7 @@ struct Args {
   std::string rig, frames, model, out, gt, crop = "feedback", view_rule = "weighted";
   std::string precision = tp::precisionName(tp::Network::Options().precision);
   std::string localiser;
-  int localiser_every = 0;
+  int localiser_every = 5;  // frames: the nodelet's 0.5 s confirm_period at 10 Hz
   int threads = 2;
   int limit = -1;
   bool subpixel = false;
@@ -294,7 +295,7 @@ int main(int argc, char** argv) {
         if (roots.empty()) {
           // Nobody in view: no crop to cut, and a full-frame guess would only feed a ghost
           // skeleton back into the crops. The frame gets no skeleton; the track, if any, ends.
-          policy.reset();
+          policy.clearRoot();
           nobody = true;
           ++localiser_nobody;
         } else if (!policy.tracking(t) || (roots[0].position - policy.root()).norm() >

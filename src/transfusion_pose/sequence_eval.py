@@ -107,7 +107,8 @@ def build_parser():
     p.add_argument("--model", default=os.path.join("models", "transfusion_pose.pt"))
     p.add_argument("--localiser", default=os.path.join("models", "localiser.pt"),
                    help="person localiser for the live run ('' : none, full frame until a skeleton)")
-    p.add_argument("--localiser-every", type=int, default=0, help="also confirm the track every N frames")
+    p.add_argument("--localiser-every", type=int, default=5,
+                   help="also confirm the track every N frames (offline_pipeline's default 5)")
     p.add_argument("--out", default=os.path.join("runs", "eval_sequence"))
     p.add_argument("--pipeline", default=os.environ.get("TRANSFUSION_OFFLINE_PIPELINE"))
     p.add_argument("--threads", type=int, default=2)

@@ -838,11 +838,12 @@ def main(argv=None):
             export_latest()
     checkpoint()
     bar.close()
+    if exported_step != step:  # not already exported by --export-every at the last step
+        export_latest()  # also on a stop: the next session can ship what this one trained
     if stop["signal"] is not None:
-        print(f"stopped by signal {stop['signal']} at step {step}; checkpoint written", flush=True)
+        print(f"stopped by signal {stop['signal']} at step {step}; checkpoint and model_latest.pt "
+              "written", flush=True)
     else:
-        if exported_step != step:  # not already exported by --export-every at the last step
-            export_latest()
         print(f"done: {step} steps, best val_pck {best['val_pck']:.4f} at step {best['step']}",
               flush=True)
     return 0

@@ -501,3 +501,21 @@ TEST(CropPolicy, LocaliserRootsAreReportedAndTrackingTimesOut) {
   EXPECT_EQ(source, tp::CropSource::kFeedback);
   EXPECT_TRUE(policy.root().isApprox(root));
 }
+
+TEST(CropPolicy, ClearRootKeepsRoisAndHasRoiFollowsTheTimeout) {
+  const auto cameras = rigCameras(Eigen::Isometry3d::Identity());
+  tp::CropPolicyOptions options;
+  options.roi_timeout = 0.2;
+  tp::CropPolicy policy(options);
+  policy.setRoot(Eigen::Vector3d(0.1, 0.2, 0.95), 10.0);
+  policy.setRoi("cam1", cv::Rect2d(40, 20, 30, 60), 10.0);
+  EXPECT_TRUE(policy.hasRoi("cam1", 10.1));
+  EXPECT_FALSE(policy.hasRoi("cam1", 10.3));
+  EXPECT_FALSE(policy.hasRoi("cam2", 10.1));
+  policy.clearRoot();
+  EXPECT_FALSE(policy.tracking(10.0));
+  EXPECT_TRUE(policy.hasRoi("cam1", 10.1));
+  tp::CropSource source;
+  policy.choose(cameras[1], kImageSize, 10.0, &source);
+  EXPECT_EQ(source, tp::CropSource::kFullFrame);
+}

@@ -1,7 +1,9 @@
 #!/usr/bin/python3
 """rostest: the whole graph on main.bag. Keypoints2D per camera and Skeleton3D come out with the
 input stamps, TF frames resolve at those stamps, markers are present; with a trained model (not
-the random test export) the MPJPE against the bag's ground truth stays under ~mpjpe_bound_mm."""
+the random test export) the MPJPE against the bag's ground truth stays under ~mpjpe_bound_mm.
+~crops roi (full_graph.test): crops from the bag's ROIs; live (cold_start.test): no ROIs, the
+person localiser finds the person from a cold start."""
 import json
 import math
 import os
@@ -141,12 +143,19 @@ class FullGraph(unittest.TestCase):
                 errors.append(sum(per_joint) / len(per_joint))
         return (sum(errors) / len(errors) if errors else None), len(errors)
 
-    def test_crops_come_from_the_bag_rois(self):
+    def test_crops_come_from_the_expected_rule(self):
+        """~crops roi: every crop from the bag's person ROIs; live (no ROIs, cold start): the
+        localiser found the person on every pair and the track took over."""
         pairs = self.rec.pair_diagnostics()
         sources = {k: v for status in pairs.values() for k, v in status.items()
                    if k.startswith("crop source")}
         self.assertEqual(len(sources), 4, pairs)
-        self.assertEqual(set(sources.values()), {"roi"}, sources)
+        if rospy.get_param("~crops", "roi") == "roi":
+            self.assertEqual(set(sources.values()), {"roi"}, sources)
+            return
+        self.assertLessEqual(set(sources.values()), {"feedback", "localiser"}, sources)
+        for name, status in pairs.items():
+            self.assertGreaterEqual(int(status["localiser locks"]), 1, f"{name}: {status}")
 
     def test_mpjpe_against_ground_truth(self):
         bound = str(rospy.get_param("~mpjpe_bound_mm", "")).strip()
