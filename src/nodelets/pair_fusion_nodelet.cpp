@@ -533,14 +533,15 @@ void PairFusionNodelet::process(Pair& pair, const ImageConstPtr images[2],
       pair.localiser_time = stamp;
       {
         std::lock_guard<std::mutex> lock(policy_mutex_);
+        const bool seed = !roots.empty() && (!tracking || (roots[0].position - track).norm() >
+                                                              localiser_->options().merge_distance);
         if (roots.empty())
           policy_->clearRoot();  // nobody: the track ends
-        else if (!tracking ||
-                 (roots[0].position - track).norm() > localiser_->options().merge_distance)
+        else if (seed)
           policy_->setRoot(roots[0].position, stamp, CropSource::kLocaliser);
         std::lock_guard<std::mutex> stats(stats_mutex_);
         ++pair.localiser_runs;
-        pair.localiser_locks += roots.empty() ? 0 : 1;
+        pair.localiser_locks += seed ? 1 : 0;
         pair.localiser_nobody += roots.empty() ? 1 : 0;
         pair.localiser_ms.add(localiser_->lastMs());
       }
@@ -723,7 +724,7 @@ void PairFusionNodelet::diagnose(const Pair& pair,
   status.add("latency ms stamp to keypoints (mean)", pair.latency_ms.mean());
   status.add("latency ms stamp to keypoints (max)", pair.latency_ms.max());
   status.add("localiser runs", pair.localiser_runs);
-  status.add("localiser locks", pair.localiser_locks);
+  status.add("localiser locks", pair.localiser_locks);  // the track (re)started from it
   status.add("localiser found nobody", pair.localiser_nobody);
   status.add("localiser ms per view (mean)", pair.localiser_ms.mean());
   status.add("crop source " + a.rig.name, a.crop_source);
