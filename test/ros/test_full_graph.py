@@ -154,8 +154,11 @@ class FullGraph(unittest.TestCase):
             self.assertEqual(set(sources.values()), {"roi"}, sources)
             return
         self.assertLessEqual(set(sources.values()), {"feedback", "localiser"}, sources)
+        # One crop policy serves every pair: the first pair's localiser run seeds the track, the
+        # others confirm it.
+        self.assertGreaterEqual(sum(int(s["localiser locks"]) for s in pairs.values()), 1, pairs)
         for name, status in pairs.items():
-            self.assertGreaterEqual(int(status["localiser locks"]), 1, f"{name}: {status}")
+            self.assertGreaterEqual(int(status["localiser runs"]), 1, f"{name}: {status}")
 
     def test_mpjpe_against_ground_truth(self):
         bound = str(rospy.get_param("~mpjpe_bound_mm", "")).strip()
