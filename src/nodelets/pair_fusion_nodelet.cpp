@@ -3,12 +3,22 @@
 // one worker thread that always takes the newest synchronised set of each pair (older sets are
 // dropped and counted, never queued; pairs are served round-robin). Publishes Keypoints2D per view
 // with the input header, plus lazily drawn debug and heatmap images.
+#include <ros/console.h>
+// ApproximateTime prints "Detected jump back in time. Clearing message filter queues" and
+// "Messages of type N arrived out of order" on every bag loop, under the including package's
+// logger. Its header goes under a logger of its own, which quietTimeJumpLoggers() lowers to ERROR:
+// the nodelet's own reset line and counters report a loop once.
+#pragma push_macro("ROSCONSOLE_PACKAGE_NAME")
+#undef ROSCONSOLE_PACKAGE_NAME
+#define ROSCONSOLE_PACKAGE_NAME "transfusion_pose_sync"
+#include <message_filters/sync_policies/approximate_time.h>
+#pragma pop_macro("ROSCONSOLE_PACKAGE_NAME")
+
 #include <cv_bridge/cv_bridge.h>
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <image_transport/image_transport.h>
 #include <image_transport/subscriber_filter.h>
 #include <message_filters/subscriber.h>
-#include <message_filters/sync_policies/approximate_time.h>
 #include <message_filters/sync_policies/exact_time.h>
 #include <message_filters/synchronizer.h>
 #include <nodelet/nodelet.h>
@@ -221,6 +231,7 @@ bool PairFusionNodelet::readParameters() {
 
 void PairFusionNodelet::onInit() {
   keepLargeAllocationsResident();
+  quietTimeJumpLoggers();
   ros::NodeHandle& nh = getNodeHandle();
   ros::NodeHandle& pnh = getPrivateNodeHandle();
   if (!readParameters()) return;

@@ -5,6 +5,7 @@
 
 #include <geometry_msgs/Point.h>
 #include <geometry_msgs/TransformStamped.h>
+#include <ros/console.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/RegionOfInterest.h>
 #include <tf2_eigen/tf2_eigen.h>
@@ -139,6 +140,18 @@ inline Skeleton3D toSkeletonMsg(const Skeleton3DEstimate& skeleton, const std::s
   }
   msg.root = toPoint(skeleton.root);
   return msg;
+}
+
+// On a bag loop tf2_ros's TransformListener ("Detected jump back in time ... Clearing TF
+// buffer", one per listener) and message_filters' ApproximateTime (logged under
+// ros.transfusion_pose_sync, see pair_fusion_nodelet.cpp) warn several times per loop; the
+// nodelets log their own reset once and count it in the diagnostics. Lowers those two loggers to
+// ERROR for the process (the README says so).
+inline void quietTimeJumpLoggers() {
+  for (const char* name : {ROSCONSOLE_ROOT_LOGGER_NAME ".tf2_ros",
+                           ROSCONSOLE_ROOT_LOGGER_NAME ".transfusion_pose_sync"})
+    if (ros::console::set_logger_level(name, ros::console::levels::Error))
+      ros::console::notifyLoggerLevelsChanged();
 }
 
 }  // namespace transfusion_pose

@@ -164,6 +164,7 @@ bool TriangulationNodelet::readParameters() {
 }
 
 void TriangulationNodelet::onInit() {
+  quietTimeJumpLoggers();
   ros::NodeHandle& nh = getNodeHandle();
   ros::NodeHandle& pnh = getPrivateNodeHandle();
   if (!readParameters()) return;
