@@ -79,8 +79,7 @@ if(CATKIN_ENABLE_TESTING)
     if(TARGET ${test_name})
       target_compile_options(${test_name} PRIVATE ${TP_WARNINGS})
       target_compile_definitions(${test_name} PRIVATE
-                                 TRANSFUSION_POSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-                                 TRANSFUSION_POSE_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
+                                 TRANSFUSION_POSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
       # gtest_main: the test files hold only TESTs.
       target_link_libraries(${test_name} transfusion_pose_core gtest_main)
     endif()

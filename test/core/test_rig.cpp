@@ -15,7 +15,7 @@ namespace {
 const std::string kSource = TRANSFUSION_POSE_SOURCE_DIR;
 const std::string kFixtures = kSource + "/test/data/rigs/";
 const std::string kH36mRig = kSource + "/config/rigs/h36m_s9.yaml";
-const std::string kH36mJson = std::string(TRANSFUSION_POSE_SHARED_DIR) + "/data/h36m_cameras.json";
+const std::string kH36mJson = kSource + "/config/h36m/h36m_cameras.json";  // vendored
 
 // H36M calibration of one camera, in the dataset's own convention (mm, world -> camera R).
 struct H36mCamera {
@@ -127,7 +127,7 @@ TEST(Rig, ShippedRigProjectsLikeTheH36mFormula) {
 
 TEST(Rig, ShippedRigMatchesEveryS9CameraOfTheJson) {
   std::ifstream file(kH36mJson);
-  if (!file) GTEST_SKIP() << kH36mJson << " not available";
+  ASSERT_TRUE(file) << kH36mJson << " is missing from the repository";
   const nlohmann::json s9 = nlohmann::json::parse(file).at("S9");
   const Rig rig = loadRig(kH36mRig);
   for (const RigCamera& rc : rig.cameras) {
