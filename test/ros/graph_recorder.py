@@ -179,3 +179,21 @@ def has_root(msg):
 
 def is_delete_all(marker):
     return marker.action == Marker.DELETEALL
+
+
+def keypoints_message(camera, X, stamp, confidence=0.9):
+    """Keypoints2D of a rig camera (transfusion_pose.rig RigCamera) seeing the 17 world points X
+    (metres) exactly: projected with its distortion, every joint valid."""
+    from transfusion_pose.skeleton import JOINTS
+    uv = camera.model.project(X)
+    k = Keypoints2D()
+    k.header.stamp = stamp
+    k.header.frame_id = camera.frame_id
+    k.camera_name = camera.name
+    k.image_width, k.image_height = camera.model.width, camera.model.height
+    k.joint_names = list(JOINTS)
+    k.x, k.y = uv[:, 0].tolist(), uv[:, 1].tolist()
+    k.confidence = [confidence] * len(JOINTS)
+    k.valid = [True] * len(JOINTS)
+    return k
+

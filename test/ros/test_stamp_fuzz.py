@@ -17,28 +17,13 @@ import rostest
 from sensor_msgs.msg import CameraInfo
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_recorder import GraphRecorder, wait_for_connections  # noqa: E402
+from graph_recorder import GraphRecorder, keypoints_message, wait_for_connections  # noqa: E402
 
 from transfusion_pose.msg import Keypoints2D  # noqa: E402
 from transfusion_pose.rig import load_rig  # noqa: E402
-from transfusion_pose.skeleton import JOINTS  # noqa: E402
 
 GOOD_FRAMES = 10
 FUZZED = ("cam1", "cam2")
-
-
-def keypoints(camera, X, stamp):
-    uv = camera.model.project(X)
-    k = Keypoints2D()
-    k.header.stamp = stamp
-    k.header.frame_id = camera.frame_id
-    k.camera_name = camera.name
-    k.image_width, k.image_height = camera.model.width, camera.model.height
-    k.joint_names = list(JOINTS)
-    k.x, k.y = uv[:, 0].tolist(), uv[:, 1].tolist()
-    k.confidence = [0.9] * len(JOINTS)
-    k.valid = [True] * len(JOINTS)
-    return k
 
 
 def hostile_stamps(now):
@@ -74,9 +59,9 @@ class StampFuzz(unittest.TestCase):
         cams = {c.name: c for c in cls.rig.cameras}
         for stamp in hostile_stamps(rospy.Time.now()):
             for name in FUZZED:
-                pubs[name].publish(keypoints(cams[name], truth[0], stamp))
+                pubs[name].publish(keypoints_message(cams[name], truth[0], stamp))
             time.sleep(0.02)
-        broken = keypoints(cams["cam1"], truth[0], rospy.Time.now())
+        broken = keypoints_message(cams["cam1"], truth[0], rospy.Time.now())
         broken.x = broken.x[:5]  # malformed: arrays of different lengths
         pubs["cam1"].publish(broken)
         time.sleep(1.5)  # fuzzed groups flushed, a reset after the huge stamps
@@ -86,7 +71,7 @@ class StampFuzz(unittest.TestCase):
             stamp = rospy.Time.now()
             cls.good[stamp.to_nsec()] = truth[i % len(truth)]
             for c in cls.rig.cameras:
-                pubs[c.name].publish(keypoints(c, truth[i % len(truth)], stamp))
+                pubs[c.name].publish(keypoints_message(c, truth[i % len(truth)], stamp))
             rate.sleep()
         time.sleep(2.5)
 

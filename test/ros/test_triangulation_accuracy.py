@@ -16,11 +16,10 @@ import rostest
 from sensor_msgs.msg import CameraInfo
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_recorder import GraphRecorder, has_root, wait_for_connections  # noqa: E402
+from graph_recorder import GraphRecorder, has_root, keypoints_message, wait_for_connections  # noqa: E402, E501
 
 from transfusion_pose.msg import Keypoints2D  # noqa: E402
 from transfusion_pose.rig import load_rig  # noqa: E402
-from transfusion_pose.skeleton import JOINTS  # noqa: E402
 
 FRAMES = 15
 SILENT = "cam4"
@@ -62,17 +61,7 @@ class TriangulationAccuracy(unittest.TestCase):
                 if c.name == SILENT and i >= FRAMES:
                     cls.silent.add(stamp.to_nsec())
                     continue
-                uv = c.model.project(X)
-                k = Keypoints2D()
-                k.header.stamp = stamp
-                k.header.frame_id = c.frame_id
-                k.camera_name = c.name
-                k.image_width, k.image_height = c.model.width, c.model.height
-                k.joint_names = list(JOINTS)
-                k.x, k.y = uv[:, 0].tolist(), uv[:, 1].tolist()
-                k.confidence = [0.9] * len(JOINTS)
-                k.valid = [True] * len(JOINTS)
-                kp_pubs[c.name].publish(k)
+                kp_pubs[c.name].publish(keypoints_message(c, X, stamp))
             rate.sleep()
         time.sleep(2.5)
 
