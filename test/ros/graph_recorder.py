@@ -197,3 +197,33 @@ def keypoints_message(camera, X, stamp, confidence=0.9):
     k.valid = [True] * len(JOINTS)
     return k
 
+
+def truth_and_camera_infos(bag_path, rig):
+    """The bag's ground-truth skeletons ([17x3] arrays, in order) and one CameraInfo per camera
+    info topic of the rig."""
+    import numpy as np
+    import rosbag
+    truth, infos = [], {}
+    with rosbag.Bag(bag_path) as bag:
+        for _, msg, _ in bag.read_messages(topics=[GT_TOPIC]):
+            truth.append(np.array([[p.x, p.y, p.z] for p in msg.positions]))
+        for topic, msg, _ in bag.read_messages(topics=[c.camera_info_topic for c in rig.cameras]):
+            infos.setdefault(topic, msg)
+    return truth, infos
+
+
+def keypoint_inputs(rig, recorder, infos, queue_size=10):
+    """For a triangulation nodelet running alone: waits for it, publishes (latched) every
+    camera's CameraInfo, and returns {camera: Keypoints2D publisher}, all connected."""
+    pubs = {c.name: rospy.Publisher(f"/{c.name}/keypoints", Keypoints2D, queue_size=queue_size)
+            for c in rig.cameras}
+    info_pubs = {c.name: rospy.Publisher(c.camera_info_topic, CameraInfo, queue_size=10,
+                                         latch=True) for c in rig.cameras}
+    recorder.wait_for_graph(keypoints=False)
+    # A message sent before the nodelet's subscription to a camera is up would miss a view.
+    wait_for_connections(list(pubs.values()) + list(info_pubs.values()))
+    for c in rig.cameras:
+        info_pubs[c.name].publish(infos[c.camera_info_topic])
+    time.sleep(1.0)
+    return pubs
+

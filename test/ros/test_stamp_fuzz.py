@@ -10,16 +10,13 @@ import sys
 import time
 import unittest
 
-import numpy as np
-import rosbag
 import rospy
 import rostest
-from sensor_msgs.msg import CameraInfo
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_recorder import GraphRecorder, keypoints_message, wait_for_connections  # noqa: E402
+from graph_recorder import (GraphRecorder, keypoint_inputs, keypoints_message,  # noqa: E402
+                            truth_and_camera_infos)
 
-from transfusion_pose.msg import Keypoints2D  # noqa: E402
 from transfusion_pose.rig import load_rig  # noqa: E402
 
 GOOD_FRAMES = 10
@@ -41,21 +38,8 @@ class StampFuzz(unittest.TestCase):
         rig_path = rospy.get_param("~rig")
         cls.rig = load_rig(rig_path)
         cls.rec = GraphRecorder(rig_path)
-        truth, infos = [], {}
-        with rosbag.Bag(rospy.get_param("~bag")) as bag:
-            for _, msg, _ in bag.read_messages(topics=["/ground_truth/skeleton"]):
-                truth.append(np.array([[p.x, p.y, p.z] for p in msg.positions]))
-            for topic, msg, _ in bag.read_messages(topics=[c.camera_info_topic for c in cls.rig.cameras]):
-                infos.setdefault(topic, msg)
-        pubs = {c.name: rospy.Publisher(f"/{c.name}/keypoints", Keypoints2D, queue_size=50)
-                for c in cls.rig.cameras}
-        info_pubs = {c.name: rospy.Publisher(c.camera_info_topic, CameraInfo, queue_size=10,
-                                             latch=True) for c in cls.rig.cameras}
-        cls.rec.wait_for_graph(keypoints=False)
-        wait_for_connections(list(pubs.values()) + list(info_pubs.values()))
-        for c in cls.rig.cameras:
-            info_pubs[c.name].publish(infos[c.camera_info_topic])
-        time.sleep(1.0)
+        truth, infos = truth_and_camera_infos(rospy.get_param("~bag"), cls.rig)
+        pubs = keypoint_inputs(cls.rig, cls.rec, infos, queue_size=50)
         cams = {c.name: c for c in cls.rig.cameras}
         for stamp in hostile_stamps(rospy.Time.now()):
             for name in FUZZED:

@@ -10,15 +10,13 @@ import time
 import unittest
 
 import numpy as np
-import rosbag
 import rospy
 import rostest
-from sensor_msgs.msg import CameraInfo
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_recorder import GraphRecorder, has_root, keypoints_message, wait_for_connections  # noqa: E402, E501
+from graph_recorder import (GraphRecorder, has_root, keypoint_inputs,  # noqa: E402
+                            keypoints_message, truth_and_camera_infos)
 
-from transfusion_pose.msg import Keypoints2D  # noqa: E402
 from transfusion_pose.rig import load_rig  # noqa: E402
 
 FRAMES = 15
@@ -31,23 +29,8 @@ class TriangulationAccuracy(unittest.TestCase):
         rig_path = rospy.get_param("~rig")
         cls.rig = load_rig(rig_path)
         cls.rec = GraphRecorder(rig_path)
-        truth, infos = [], {}
-        with rosbag.Bag(rospy.get_param("~bag")) as bag:
-            for _, msg, _ in bag.read_messages(topics=["/ground_truth/skeleton"]):
-                truth.append(np.array([[p.x, p.y, p.z] for p in msg.positions]))
-            wanted = [c.camera_info_topic for c in cls.rig.cameras]
-            for topic, msg, _ in bag.read_messages(topics=wanted):
-                infos.setdefault(topic, msg)
-        kp_pubs = {c.name: rospy.Publisher(f"/{c.name}/keypoints", Keypoints2D, queue_size=10)
-                   for c in cls.rig.cameras}
-        info_pubs = {c.name: rospy.Publisher(c.camera_info_topic, CameraInfo, queue_size=10,
-                                             latch=True) for c in cls.rig.cameras}
-        cls.rec.wait_for_graph(keypoints=False)
-        # A frame sent before the nodelet's subscription to a camera is up would miss a view.
-        wait_for_connections(list(kp_pubs.values()) + list(info_pubs.values()))
-        for c in cls.rig.cameras:
-            info_pubs[c.name].publish(infos[c.camera_info_topic])
-        time.sleep(1.0)
+        truth, infos = truth_and_camera_infos(rospy.get_param("~bag"), cls.rig)
+        kp_pubs = keypoint_inputs(cls.rig, cls.rec, infos)
         cls.truth = {}   # stamp ns -> (17, 3)
         cls.sent = {}    # stamp ns -> wall time published
         cls.silent = set()
