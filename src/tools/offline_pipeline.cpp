@@ -2,6 +2,7 @@
 // synchronised frames, writes the pose JSON, and with --gt prints MPJPE / JDR as one JSON line.
 #include <dirent.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cctype>
@@ -55,7 +56,8 @@ const char* kUsage =
     "  --localiser L  person localiser model (models/localiser.pt): with --crop feedback it\n"
     "                 finds the person when there is no track (first frame, track lost)\n"
     "  --localiser-every N  also run it every N frames to confirm the track: nobody ends it, a\n"
-    "                 root elsewhere re-seeds it (default 5; 0: never)\n"
+    "                 root elsewhere re-seeds it (default 5; 0: never; 1 for independent\n"
+    "                 frames, where the person moves anywhere between frames)\n"
     "  --threads N    torch intra-op threads (default 2)\n"
     "  --precision P  network precision: fp32 (default, the exact path), bf16 (AMX/AVX512-BF16;\n"
     "                 emulated and slow elsewhere), auto (bf16 where the CPU has it)\n"
@@ -225,6 +227,14 @@ int main(int argc, char** argv) {
     options.triangulation.rule = args.view_rule == "official"
                                      ? tp::TriangulationOptions::ViewRule::kOfficial
                                      : tp::TriangulationOptions::ViewRule::kWeighted;
+    if (rig.pairs.empty()) throw std::runtime_error(args.rig + ": the rig defines no pairs");
+    {  // --out is checked before the first frame, not after the last
+      const std::string dir = args.out.find('/') == std::string::npos
+                                  ? std::string(".")
+                                  : args.out.substr(0, args.out.find_last_of('/') + 1);
+      if (isDirectory(args.out) || access(dir.c_str(), W_OK) != 0)
+        throw std::runtime_error(args.out + ": --out is not a writable file path");
+    }
     tp::Pipeline pipeline(network, tp::pairIndices(rig), options);
 
     std::vector<tp::CameraModel> cameras;
@@ -245,7 +255,7 @@ int main(int argc, char** argv) {
 
     const auto start = std::chrono::steady_clock::now();
     double fusion_ms = 0, triangulation_ms = 0;
-    int missing_images = 0;
+    int missing_images = 0, unreadable_images = 0;
     for (size_t f = 0; f < ids.size(); ++f) {
       const std::string& id = ids[f];
       std::vector<cv::Mat> frame_images(rig.cameras.size());
@@ -270,7 +280,13 @@ int main(int argc, char** argv) {
         }
         frame_images[c] =
             cv::imread(path->second, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION);
-        if (frame_images[c].empty()) throw std::runtime_error(path->second + ": cannot read image");
+        if (frame_images[c].empty()) {
+          // One unreadable image is a missing view, not the end of the run.
+          std::fprintf(stderr, "\noffline_pipeline: %s: cannot read image; view skipped\n",
+                       path->second.c_str());
+          ++unreadable_images;
+          continue;
+        }
         views[c].image = &frame_images[c];
       }
       const double t = static_cast<double>(f);
@@ -357,6 +373,7 @@ int main(int argc, char** argv) {
           tp::toJsonLine(tp::evaluate(out, gt, tp::jdrThreshold(image_size))));
     line["processed_frames"] = ids.size();
     line["missing_images"] = missing_images;
+    line["unreadable_images"] = unreadable_images;
     line["crop"] = args.crop;
     line["frames_without_gt"] = frames_without_gt;
     line["localiser_runs"] = localiser_runs;
