@@ -212,7 +212,10 @@ PersonLocaliser::PersonLocaliser(const std::string& model_path,
   d.input = torch::zeros({1, 3, d.input_size, d.input_size}, torch::kFloat32);
   d.canvas = cv::Mat::zeros(d.input_size, d.input_size, CV_8UC3);
   c10::InferenceMode guard;
-  const at::Tensor out = d.module.forward({d.input}).toTensor();
+  // Three runs: TorchScript's profiling executor optimises the graph after its first runs, which
+  // are several times slower; in the live graph they would drop the first frames.
+  at::Tensor out;
+  for (int i = 0; i < 3; ++i) out = d.module.forward({d.input}).toTensor();
   const int hm = d.input_size / d.stride;
   if (out.dim() != 4 || out.size(0) != 1 || out.size(1) != 1 || out.size(2) != hm ||
       out.size(3) != hm)
