@@ -8,6 +8,7 @@
 #include <map>
 #include <opencv2/core.hpp>
 #include <string>
+#include <vector>
 
 #include "transfusion_pose/camera_model.h"
 #include "transfusion_pose/crop.h"
@@ -40,6 +41,15 @@ class CropPolicy {
   void clearRoot();  // forget the track only (the localiser found nobody)
   // An external ROI of `camera` fresh enough for `time` (the ROI rule applies).
   bool hasRoi(const std::string& camera_name, double time) const;
+
+  // The person localiser's turn at `time`: when there is no fresh track, or `confirm_period`
+  // (same clock; <= 0: never) has passed since `last_run`; never while every one of `cameras`
+  // has a fresh ROI.
+  bool localiserDue(const std::vector<std::string>& cameras, double time, double last_run,
+                    double confirm_period) const;
+  // Its answer: nullptr (nobody) ends the track; a root with no track, or farther than
+  // `merge_distance` (m) from it, (re)seeds it. Returns true when it seeded.
+  bool applyLocaliser(const Eigen::Vector3d* root, double time, double merge_distance);
   bool hasRoot() const { return has_root_; }
   // A root fresh enough for `time` (within track_timeout): when false, the localiser should run.
   bool tracking(double time) const;

@@ -64,6 +64,25 @@ bool CropPolicy::hasRoi(const std::string& camera_name, double time) const {
   return roi != rois_.end() && std::abs(time - roi->second.time) <= options_.roi_timeout;
 }
 
+bool CropPolicy::localiserDue(const std::vector<std::string>& cameras, double time, double last_run,
+                              double confirm_period) const {
+  bool all_rois = !cameras.empty();
+  for (const std::string& name : cameras) all_rois = all_rois && hasRoi(name, time);
+  if (all_rois) return false;
+  if (!tracking(time)) return true;
+  return confirm_period > 0 && std::abs(time - last_run) >= confirm_period;
+}
+
+bool CropPolicy::applyLocaliser(const Eigen::Vector3d* root, double time, double merge_distance) {
+  if (root == nullptr) {
+    clearRoot();
+    return false;
+  }
+  if (tracking(time) && (*root - root_).norm() <= merge_distance) return false;  // confirmed
+  setRoot(*root, time, CropSource::kLocaliser);
+  return true;
+}
+
 bool CropPolicy::usable(const Crop& crop, int width, int height) const {
   const cv::Rect2d box = crop.box();
   if (!std::isfinite(box.x) || !std::isfinite(box.y) || !std::isfinite(box.width)) return false;

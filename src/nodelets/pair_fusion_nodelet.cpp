@@ -524,56 +524,45 @@ void PairFusionNodelet::process(Pair& pair, const ImageConstPtr images[2],
     inputs[v].camera = &models[v];
   }
   const double stamp = images[0]->header.stamp.toSec();
+  bool due = false;
   if (localiser_) {
-    bool tracking = false;
-    Eigen::Vector3d track = Eigen::Vector3d::Zero();
-    bool rois = false;
+    std::lock_guard<std::mutex> lock(policy_mutex_);
+    due = policy_->localiserDue({models[0].name(), models[1].name()}, stamp, pair.localiser_time,
+                                localiser_->options().confirm_period);
+  }
+  if (due) {
+    // No fresh ROIs or skeleton (or time to confirm the skeleton): find the person in the pair's
+    // full frames.
+    const auto roots =
+        localiser_->locate({cv_images[0]->image, cv_images[1]->image}, {&models[0], &models[1]});
+    pair.localiser_time = stamp;
     {
       std::lock_guard<std::mutex> lock(policy_mutex_);
-      tracking = policy_->tracking(stamp);
-      track = policy_->root();
-      rois = policy_->hasRoi(models[0].name(), stamp) && policy_->hasRoi(models[1].name(), stamp);
+      const bool seed = policy_->applyLocaliser(roots.empty() ? nullptr : &roots[0].position, stamp,
+                                                localiser_->options().merge_distance);
+      std::lock_guard<std::mutex> stats(stats_mutex_);
+      ++pair.localiser_runs;
+      pair.localiser_locks += seed ? 1 : 0;
+      pair.localiser_nobody += roots.empty() ? 1 : 0;
+      pair.localiser_ms.add(localiser_->lastMs());
     }
-    const double period = localiser_->options().confirm_period;
-    const bool confirm = tracking && period > 0 && std::abs(stamp - pair.localiser_time) >= period;
-    if (!rois && (!tracking || confirm)) {
-      // No fresh ROIs or skeleton (or time to confirm the skeleton): find the person in the pair's
-      // full frames.
-      const auto roots =
-          localiser_->locate({cv_images[0]->image, cv_images[1]->image}, {&models[0], &models[1]});
-      pair.localiser_time = stamp;
-      {
-        std::lock_guard<std::mutex> lock(policy_mutex_);
-        const bool seed = !roots.empty() && (!tracking || (roots[0].position - track).norm() >
-                                                              localiser_->options().merge_distance);
-        if (roots.empty())
-          policy_->clearRoot();  // nobody: the track ends
-        else if (seed)
-          policy_->setRoot(roots[0].position, stamp, CropSource::kLocaliser);
+    if (roots.empty()) {
+      // Nobody in view: no inference (a full-frame guess would feed a ghost skeleton back
+      // into the crops). The keypoints go out all invalid, so triangulation hears both
+      // cameras at this stamp and publishes an instant without joints.
+      for (int v = 0; v < 2; ++v) {
+        Camera& camera = *cameras_[pair.cam[v]];
+        Keypoints2D msg = toKeypoints(std::vector<Joint2D>(kNumJoints), Crop::fullFrame(1, 1, size),
+                                      camera.rig.name, static_cast<int>(images[v]->width),
+                                      static_cast<int>(images[v]->height));
+        msg.crop = sensor_msgs::RegionOfInterest();
+        msg.header = images[v]->header;
+        camera.keypoints_pub.publish(msg);
         std::lock_guard<std::mutex> stats(stats_mutex_);
-        ++pair.localiser_runs;
-        pair.localiser_locks += seed ? 1 : 0;
-        pair.localiser_nobody += roots.empty() ? 1 : 0;
-        pair.localiser_ms.add(localiser_->lastMs());
+        camera.crop_source = "nobody (localiser)";
       }
-      if (roots.empty()) {
-        // Nobody in view: no inference (a full-frame guess would feed a ghost skeleton back
-        // into the crops). The keypoints go out all invalid, so triangulation hears both
-        // cameras at this stamp and publishes an instant without joints.
-        for (int v = 0; v < 2; ++v) {
-          Camera& camera = *cameras_[pair.cam[v]];
-          Keypoints2D msg = toKeypoints(
-              std::vector<Joint2D>(kNumJoints), Crop::fullFrame(1, 1, size), camera.rig.name,
-              static_cast<int>(images[v]->width), static_cast<int>(images[v]->height));
-          msg.crop = sensor_msgs::RegionOfInterest();
-          msg.header = images[v]->header;
-          camera.keypoints_pub.publish(msg);
-          std::lock_guard<std::mutex> stats(stats_mutex_);
-          camera.crop_source = "nobody (localiser)";
-        }
-        ++pair.processed;
-        return;
-      }
+      ++pair.processed;
+      return;
     }
   }
   for (int v = 0; v < 2; ++v) {

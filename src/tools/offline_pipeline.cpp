@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -247,6 +248,7 @@ int main(int argc, char** argv) {
     std::vector<const tp::CameraModel*> camera_ptrs;
     for (const auto& c : cameras) camera_ptrs.push_back(&c);
     int localiser_runs = 0, localiser_locks = 0, localiser_nobody = 0, frames_without_gt = 0;
+    double last_localised = -std::numeric_limits<double>::infinity();
     double localiser_ms = 0;
 
     tp::PoseFile out;
@@ -290,11 +292,10 @@ int main(int argc, char** argv) {
         views[c].image = &frame_images[c];
       }
       const double t = static_cast<double>(f);
-      const bool confirm = args.localiser_every > 0 && f % args.localiser_every == 0;
       bool nobody = false;
-      if (localiser && (!policy.tracking(t) || confirm)) {
-        // Where is the person? Every view with an image, triangulated; a confirmation only
-        // replaces the track when the localiser's root is far from it.
+      // Frame-index clock: --localiser-every N frames is the confirm period.
+      if (localiser && policy.localiserDue({}, t, last_localised, args.localiser_every)) {
+        // Where is the person? Every view with an image, triangulated.
         std::vector<cv::Mat> frames;
         std::vector<const tp::CameraModel*> seen;
         for (size_t c = 0; c < rig.cameras.size(); ++c)
@@ -308,17 +309,13 @@ int main(int argc, char** argv) {
             std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
                 .count();
         ++localiser_runs;
-        if (roots.empty()) {
-          // Nobody in view: no crop to cut, and a full-frame guess would only feed a ghost
-          // skeleton back into the crops. The frame gets no skeleton; the track, if any, ends.
-          policy.clearRoot();
-          nobody = true;
-          ++localiser_nobody;
-        } else if (!policy.tracking(t) || (roots[0].position - policy.root()).norm() >
-                                              localiser->options().merge_distance) {
-          policy.setRoot(roots[0].position, t, tp::CropSource::kLocaliser);
-          ++localiser_locks;
-        }
+        last_localised = t;
+        // Nobody in view: no crop to cut, and a full-frame guess would only feed a ghost
+        // skeleton back into the crops. The frame gets no skeleton; the track, if any, ends.
+        nobody = roots.empty();
+        localiser_nobody += nobody ? 1 : 0;
+        localiser_locks += policy.applyLocaliser(nobody ? nullptr : &roots[0].position, t,
+                                                 localiser->options().merge_distance);
       }
       for (size_t c = 0; c < rig.cameras.size(); ++c) {
         if (nobody) views[c].image = nullptr;  // no view: nothing to fuse or triangulate

@@ -519,3 +519,27 @@ TEST(CropPolicy, ClearRootKeepsRoisAndHasRoiFollowsTheTimeout) {
   policy.choose(cameras[1], kImageSize, 10.0, &source);
   EXPECT_EQ(source, tp::CropSource::kFullFrame);
 }
+
+TEST(CropPolicy, LocaliserTurnAndAnswer) {
+  tp::CropPolicyOptions options;
+  options.track_timeout = 1.0;
+  tp::CropPolicy policy(options);
+  const double never = -1e9;
+  EXPECT_TRUE(policy.localiserDue({"cam1", "cam2"}, 10.0, never, 0.5));  // no track
+  const Eigen::Vector3d root(0.1, 0.2, 0.95);
+  EXPECT_TRUE(policy.applyLocaliser(&root, 10.0, 0.5));                  // seeds
+  EXPECT_FALSE(policy.localiserDue({"cam1", "cam2"}, 10.2, 10.0, 0.5));  // tracking, not yet
+  EXPECT_TRUE(policy.localiserDue({"cam1", "cam2"}, 10.6, 10.0, 0.5));   // time to confirm
+  EXPECT_FALSE(policy.localiserDue({"cam1", "cam2"}, 10.6, 10.0, 0.0));  // never confirms
+  const Eigen::Vector3d near = root + Eigen::Vector3d(0.2, 0, 0), far(2, 2, 0.9);
+  EXPECT_FALSE(policy.applyLocaliser(&near, 10.6, 0.5));  // confirmed: the track stays
+  EXPECT_TRUE(policy.root().isApprox(root));
+  EXPECT_TRUE(policy.applyLocaliser(&far, 10.6, 0.5));  // elsewhere: re-seeded
+  EXPECT_TRUE(policy.root().isApprox(far));
+  EXPECT_FALSE(policy.applyLocaliser(nullptr, 10.7, 0.5));  // nobody: the track ends
+  EXPECT_FALSE(policy.tracking(10.7));
+  policy.setRoi("cam1", cv::Rect2d(40, 20, 30, 60), 10.7);
+  policy.setRoi("cam2", cv::Rect2d(40, 20, 30, 60), 10.7);
+  EXPECT_FALSE(policy.localiserDue({"cam1", "cam2"}, 10.8, never, 0.5));  // ROIs serve
+  EXPECT_TRUE(policy.localiserDue({"cam1", "cam3"}, 10.8, never, 0.5));
+}
