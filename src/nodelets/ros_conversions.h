@@ -7,6 +7,7 @@
 #include <geometry_msgs/TransformStamped.h>
 #include <ros/console.h>
 #include <sensor_msgs/CameraInfo.h>
+#include <sensor_msgs/Image.h>
 #include <sensor_msgs/RegionOfInterest.h>
 #include <tf2_eigen/tf2_eigen.h>
 
@@ -19,6 +20,7 @@
 #include "transfusion_pose/camera_model.h"
 #include "transfusion_pose/crop.h"
 #include "transfusion_pose/heatmap_decoding.h"
+#include "transfusion_pose/rig.h"
 #include "transfusion_pose/skeleton.h"
 #include "transfusion_pose/triangulation.h"
 
@@ -32,6 +34,27 @@ inline std::string cameraInfoProblem(const sensor_msgs::CameraInfo& info) {
   for (double k : info.K)
     if (!std::isfinite(k)) return "K has non-finite entries";
   return "";
+}
+
+// Empty string when an image + camera_info of `camera` can be used together, else why not, naming
+// the topic.
+inline std::string viewInputProblem(const sensor_msgs::Image& image,
+                                    const sensor_msgs::CameraInfo& info, const RigCamera& camera) {
+  const std::string problem = cameraInfoProblem(info);
+  if (!problem.empty())
+    return camera.camera_info_topic + ": unusable camera_info (" + problem + ")";
+  if (image.width != info.width || image.height != info.height)
+    return camera.image_topic + ": image is " + std::to_string(image.width) + "x" +
+           std::to_string(image.height) + " but " + camera.camera_info_topic + " says " +
+           std::to_string(info.width) + "x" + std::to_string(info.height);
+  return "";
+}
+
+// A skeleton whose root can steer the crops: the pelvis, or both hips, triangulated.
+inline bool skeletonHasRoot(const Skeleton3D& msg) {
+  const int rhip = jointIndex("rhip"), lhip = jointIndex("lhip");
+  return msg.num_views.size() == static_cast<size_t>(kNumJoints) &&
+         (msg.num_views[0] > 0 || (msg.num_views[rhip] > 0 && msg.num_views[lhip] > 0));
 }
 
 // Only the raw-image (K, D) part: the rectification R / P of stereo calibrations is not used, the

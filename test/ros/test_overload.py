@@ -1,6 +1,8 @@
 #!/usr/bin/python3
-"""rostest: fast.bag at 30 Hz, faster than the network runs. The pair nodelet drops stale sets
-(counted in its diagnostics) instead of queueing them, so the latency stays bounded."""
+"""rostest: fast.bag at 30 Hz, faster than the network runs (about 2.5x overload with the test
+model on 2 cores). The pair nodelet drops stale sets (counted in its diagnostics) instead of
+queueing them, so the latency stays bounded, and its pairs process the same instants, so the
+skeletons keep the views of all four cameras."""
 import os
 import sys
 import unittest
@@ -42,6 +44,17 @@ class Overload(unittest.TestCase):
         rospy.loginfo("overload: %d skeletons of %d instants, latency mean %.3f max %.3f s",
                       len(latencies), len(self.rec.all_input_stamps()),
                       sum(latencies) / len(latencies), max(latencies))
+
+    def test_skeletons_keep_all_views(self):
+        with self.rec.lock:
+            skeletons = [msg for _, msg in self.rec.skeletons]
+        # views of an instant: the cameras that contributed to its best-seen joint
+        views = [max(msg.num_views) for msg in skeletons if len(msg.num_views)]
+        self.assertGreaterEqual(len(views), 5)
+        mean = sum(views) / len(views)
+        rospy.loginfo("overload: views per skeleton mean %.2f over %d skeletons (%s), in order %s",
+                      mean, len(views), {v: views.count(v) for v in sorted(set(views))}, views)
+        self.assertGreaterEqual(mean, 3.5, f"{views}")
 
 
 if __name__ == "__main__":

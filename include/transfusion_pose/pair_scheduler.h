@@ -1,0 +1,218 @@
+// PairScheduler: hands the synchronised sets of several fusion pairs to one worker so that, when
+// inference is slower than the cameras, the pairs still process the same instants (triangulation
+// then gets every view of an instant) and every pair gets its turn.
+//
+// Each pair keeps its newest `history` sets; nothing older is ever processed (latency stays
+// bounded; the rest is dropped and counted). A new instant is taken from the next pair in
+// round-robin order: of its queued stamps, the one most other pairs also hold (newest on ties).
+// Then every pair holding that instant is served before the next instant starts. A pair whose
+// cameras are dead or unsynchronised only loses its own turns, never blocks the others.
+#pragma once
+
+#include <cmath>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace transfusion_pose {
+
+struct PairSchedulerOptions {
+  int history = 3;              // sets kept per pair while the worker is busy
+  double same_instant = 0.005;  // s: stamps this close are one instant (triangulation's rule)
+  double jump_back = 1.0;       // s: a stamp this far behind the newest one restarts (bag loop)
+};
+
+template <typename Set>
+class PairScheduler {
+ public:
+  struct Counters {
+    uint64_t offered = 0, taken = 0, dropped = 0;
+  };
+
+  PairScheduler(int pairs, PairSchedulerOptions options = {})
+      : options_(options), pairs_(static_cast<size_t>(pairs)) {
+    if (pairs < 1) throw std::invalid_argument("PairScheduler: needs at least one pair");
+    if (options_.history < 1) throw std::invalid_argument("PairScheduler: history must be >= 1");
+    if (!(options_.same_instant >= 0) || !(options_.jump_back > 0))
+      throw std::invalid_argument("PairScheduler: same_instant must be >= 0, jump_back > 0");
+  }
+
+  // From any thread (the synchroniser callbacks).
+  void offer(int pair, double stamp, Set set) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (has_newest_ && stamp < newest_ - options_.jump_back) restart();
+      if (!has_newest_ || stamp > newest_) newest_ = stamp;
+      has_newest_ = true;
+      PairState& p = at(pair);
+      ++p.counters.offered;
+      p.queue.emplace_back(stamp, std::move(set));
+      // Out-of-order offers (approximate sync across pairs) are rare: keep the queue sorted.
+      for (size_t i = p.queue.size() - 1; i > 0 && p.queue[i - 1].first > p.queue[i].first; --i)
+        std::swap(p.queue[i - 1], p.queue[i]);
+      trim(p);
+    }
+    cv_.notify_one();
+  }
+
+  // Blocks until a set is due (true) or stop() was called (false).
+  bool take(int* pair, Set* set, double* stamp = nullptr) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    while (true) {
+      if (stopped_) return false;
+      if (pick(pair, set, stamp)) return true;
+      cv_.wait(lock);
+    }
+  }
+
+  // Non-blocking take (tests, polling callers).
+  bool tryTake(int* pair, Set* set, double* stamp = nullptr) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return !stopped_ && pick(pair, set, stamp);
+  }
+
+  void stop() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stopped_ = true;
+    }
+    cv_.notify_all();
+  }
+
+  // Forget queues and instants (time jumped, e.g. a new bag); counters stay.
+  void reset() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    restart();
+  }
+
+  Counters counters(int pair) const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return pairs_.at(static_cast<size_t>(pair)).counters;
+  }
+  size_t queued(int pair) const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return pairs_.at(static_cast<size_t>(pair)).queue.size();
+  }
+  uint64_t restarts() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return restarts_;
+  }
+
+ private:
+  struct PairState {
+    std::deque<std::pair<double, Set>> queue;  // ascending stamps
+    bool served = false;                       // at the current instant
+    bool has_last = false;
+    double last = 0;  // stamp last served: older sets are stale
+    Counters counters;
+  };
+
+  PairState& at(int pair) {
+    if (pair < 0 || static_cast<size_t>(pair) >= pairs_.size())
+      throw std::out_of_range("PairScheduler: no pair " + std::to_string(pair));
+    return pairs_[static_cast<size_t>(pair)];
+  }
+  bool same(double a, double b) const { return std::abs(a - b) <= options_.same_instant; }
+  void dropFront(PairState& p) {
+    p.queue.pop_front();
+    ++p.counters.dropped;
+  }
+  // Back to `history` sets, oldest first, but a set of the current instant that this pair still
+  // owes is kept: losing it would cost the instant this pair's views.
+  void trim(PairState& p) {
+    const bool owes = has_instant_ && !p.served;
+    while (static_cast<int>(p.queue.size()) > options_.history) {
+      auto victim = p.queue.begin();
+      if (owes && same(victim->first, instant_)) ++victim;
+      if (victim == p.queue.end()) break;
+      p.queue.erase(victim);
+      ++p.counters.dropped;
+    }
+  }
+  void restart() {
+    for (PairState& p : pairs_) {
+      p.counters.dropped += p.queue.size();
+      p.queue.clear();
+      p.served = false;
+      p.has_last = false;
+    }
+    has_instant_ = has_newest_ = false;
+    ++restarts_;
+  }
+  // Index in p.queue of the set at instant t, or -1; drops what is older (never served now).
+  int holdAt(PairState& p, double t) {
+    while (!p.queue.empty() && p.queue.front().first < t && !same(p.queue.front().first, t))
+      dropFront(p);
+    return !p.queue.empty() && same(p.queue.front().first, t) ? 0 : -1;
+  }
+  bool serve(size_t index, Set* set, double* stamp, int* pair) {
+    PairState& p = pairs_[index];
+    *pair = static_cast<int>(index);
+    if (stamp) *stamp = p.queue.front().first;
+    p.last = p.queue.front().first;
+    p.has_last = true;
+    *set = std::move(p.queue.front().second);
+    p.queue.pop_front();
+    p.served = true;
+    ++p.counters.taken;
+    return true;
+  }
+
+  bool pick(int* pair, Set* set, double* stamp) {
+    const size_t n = pairs_.size();
+    for (PairState& p : pairs_)  // a pair never goes back in time
+      while (p.has_last && !p.queue.empty() && p.queue.front().first <= p.last) dropFront(p);
+    // The current instant first: the pairs that hold it and have not processed it.
+    if (has_instant_)
+      for (size_t k = 0; k < n; ++k) {
+        const size_t i = (next_ + k) % n;
+        PairState& p = pairs_[i];
+        if (p.served || p.queue.empty()) continue;
+        if (holdAt(p, instant_) == 0) return serve(i, set, stamp, pair);
+      }
+    // A new instant, from the next pair in turn that has anything.
+    for (size_t k = 0; k < n; ++k) {
+      const size_t origin = (next_ + k) % n;
+      PairState& p0 = pairs_[origin];
+      if (p0.queue.empty()) continue;
+      double best = p0.queue.back().first;
+      int best_cover = -1;
+      for (const auto& entry : p0.queue) {
+        int cover = 0;
+        for (const PairState& q : pairs_)
+          for (const auto& other : q.queue)
+            if (same(other.first, entry.first)) {
+              ++cover;
+              break;
+            }
+        if (cover >= best_cover) {  // ascending stamps: ties go to the newest
+          best_cover = cover;
+          best = entry.first;
+        }
+      }
+      instant_ = best;
+      has_instant_ = true;
+      for (PairState& q : pairs_) q.served = false;
+      next_ = (origin + 1) % n;
+      holdAt(p0, instant_);
+      return serve(origin, set, stamp, pair);
+    }
+    return false;
+  }
+
+  const PairSchedulerOptions options_;
+  mutable std::mutex mutex_;
+  std::condition_variable cv_;
+  std::vector<PairState> pairs_;
+  size_t next_ = 0;
+  bool has_instant_ = false, has_newest_ = false, stopped_ = false;
+  double instant_ = 0, newest_ = 0;
+  uint64_t restarts_ = 0;
+};
+
+}  // namespace transfusion_pose

@@ -1,0 +1,33 @@
+// LogThrottle: one line per key (an event kind and its camera/topic) per period. ROS's *_THROTTLE
+// macros throttle per call site, so two different problems logged from one place would hide each
+// other.
+#pragma once
+
+#include <ros/time.h>
+
+#include <map>
+#include <mutex>
+#include <string>
+
+namespace transfusion_pose {
+
+class LogThrottle {
+ public:
+  explicit LogThrottle(double period = 5.0) : period_(period) {}
+  // True when `key` was not let through in the last period (and lets it through now).
+  bool due(const std::string& key) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    const ros::WallTime now = ros::WallTime::now();
+    auto it = last_.find(key);
+    if (it != last_.end() && (now - it->second).toSec() < period_) return false;
+    last_[key] = now;
+    return true;
+  }
+
+ private:
+  double period_;
+  std::mutex mutex_;
+  std::map<std::string, ros::WallTime> last_;
+};
+
+}  // namespace transfusion_pose
