@@ -685,6 +685,7 @@ def write_rig(rig, path, inline_intrinsics=False, header=None):
     if len(set(names)) != len(names):
         raise ValueError(f"{path}, key 'cameras': duplicate camera names {names}")
     out_dir = os.path.dirname(os.path.abspath(path))
+    os.makedirs(out_dir, exist_ok=True)
     stem = os.path.splitext(os.path.basename(path))[0]
     written, cams = [], []
     for cam in rig.cameras:
