@@ -265,7 +265,7 @@ def export_kalibr(rig, path):
         if m.distortion_model != "plumb_bob" or m.D[4] != 0:
             raise ValueError(f"export_kalibr: camera {cam.name!r}: Kalibr radtan has no k3 or "
                              f"rational terms")
-        entry = {"camera_model": "pinhole", "intrinsics": [m.fx, m.fy, m.cx, m.cy],
+        entry = {"camera_model": "pinhole", "intrinsics": [float(v) for v in (m.fx, m.fy, m.cx, m.cy)],
                  "distortion_model": "radtan", "distortion_coeffs": m.D[:4].tolist(),
                  "resolution": [m.width, m.height], "rostopic": cam.image_topic}
         cn_T_w = np.eye(4)
@@ -413,8 +413,11 @@ def _read_filestorage(path):
         raise ValueError(f"{path}: cannot read (no such file)")
     try:
         fs = cv2.FileStorage(path, cv2.FILE_STORAGE_READ)
-    except cv2.error as e:
-        raise ValueError(f"{path}: not an OpenCV FileStorage file ({e.err})") from None
+    except (cv2.error, SystemError) as e:
+        # a parse error comes as cv2.error, or as SystemError wrapping it (OpenCV 4.6)
+        err = e if isinstance(e, cv2.error) else (e.__cause__ or e.__context__ or e)
+        raise ValueError(f"{path}: not an OpenCV FileStorage file "
+                         f"({getattr(err, 'err', None) or str(err).strip()})") from None
     if not fs.isOpened():
         raise ValueError(f"{path}: not an OpenCV FileStorage file")
     root = fs.root()
