@@ -116,19 +116,27 @@ def _camera_matrix(value, where, key):
     if not (K[0, 0] > 0 and K[1, 1] > 0):
         raise where.error(key, f"focal lengths must be positive, got fx={K[0, 0]} fy={K[1, 1]}")
     if not np.allclose(K[2], [0, 0, 1]) or K[1, 0] != 0:
-        raise where.error(key, f"expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}")
+        raise where.error(key, f"expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}")
+    if abs(K[0, 1]) > 1e-9:  # the rig's camera model (like cv2.projectPoints) has no skew
+        raise where.error(key, f"skew K[0][1] = {K[0, 1]} is not supported (must be 0)")
     return K
 
 
-def opencv_distortion(coeffs, where, key):
+def opencv_distortion(coeffs, where, key, four_is_radtan=True):
     """(distortion_model, D) of OpenCV-ordered coefficients: 0/4/5 -> plumb_bob (missing k3 = 0:
     Kalibr radtan and Pose2Sim write k1 k2 p1 p2 only), 8 -> rational_polynomial. Longer
-    vectors (thin prism, tilt) are accepted when their extra terms are zero."""
+    vectors (thin prism, tilt) are accepted when their extra terms are zero. With
+    four_is_radtan=False 4 values are refused: in a bare OpenCV file they are cv2.fisheye's
+    k1..k4 (cv2.calibrateCamera writes 5 or more)."""
     D = np.array(coeffs, dtype=np.float64).reshape(-1) if _is_numeric(coeffs) else None
     if D is None:
         raise where.error(key, f"expected a list of numbers, got {coeffs!r}")
     if not np.all(np.isfinite(D)):
         raise where.error(key, f"non-finite value in {D.tolist()}")
+    if D.size == 4 and not four_is_radtan:
+        raise where.error(key, "4 coefficients are cv2.fisheye's k1..k4 (cv2.calibrateCamera "
+                               "writes 5 or more), which the rig cannot represent; write "
+                               "k1 k2 p1 p2 k3 with k3 = 0 if they are plumb_bob")
     if D.size in (12, 14) and not np.any(D[8:]):
         D = D[:8]
     if D.size in (0, 4, 5):
@@ -442,7 +450,7 @@ def _opencv_camera(values, suffix, name, where, translation_scale, image_size):
     kR, R = _fs_get(values, OPENCV_KEYS["R"], suffix, where)
     kT, T = _fs_get(values, OPENCV_KEYS["T"], suffix, where)
     K = _camera_matrix(K, where, kK)
-    model, D = opencv_distortion(D, where, kD)
+    model, D = opencv_distortion(D, where, kD, four_is_radtan=False)
     R = _rotation_any(R, where, kR)
     T = _numbers(T, (3,), where, kT) * translation_scale
     ks, size = _fs_get(values, ("image_size",), suffix, where, required=False)
@@ -687,6 +695,10 @@ def write_rig(rig, path, inline_intrinsics=False, header=None):
         seen.add(frozenset((a, b)))
     if len(set(names)) != len(names):
         raise ValueError(f"{path}, key 'cameras': duplicate camera names {names}")
+    files = [_topic_name(n) for n in names]
+    if not inline_intrinsics and len(set(files)) != len(files):
+        raise ValueError(f"{path}: camera names {names} give the same calibration file names "
+                         f"{files}; use --inline or rename them")
     out_dir = os.path.dirname(os.path.abspath(path))
     os.makedirs(out_dir, exist_ok=True)
     stem = os.path.splitext(os.path.basename(path))[0]

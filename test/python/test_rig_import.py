@@ -498,6 +498,18 @@ def _opencv_without(tmp_path, key):
     return tmp_path / "bad.yml"
 
 
+def _opencv_four_coefficients(tmp_path):
+    """A cv2.fisheye-style file: D has 4 values (k1..k4)."""
+    m = random_rig(22, n=2).models()[0]
+    fs = cv2.FileStorage(str(tmp_path / "four.yml"), cv2.FILE_STORAGE_WRITE)
+    for key, value in (("camera_name", "cam1"), ("K", m.K), ("D", m.D[:4].reshape(1, 4)),
+                       ("R", m.R), ("T", (-m.R @ m.C).reshape(3, 1)),
+                       ("image_size", np.array([[m.width, m.height]], float))):
+        fs.write(key, value)
+    fs.release()
+    return tmp_path / "four.yml"
+
+
 BAD_INPUTS = [
     ("toml", lambda p: _toml_with(p, "fisheye = false", "fisheye = true"),
      ["bad.toml", "int_cam01_img", "fisheye"]),
@@ -533,6 +545,11 @@ BAD_INPUTS = [
         rotation=[0, 0, 0, 2])), ["cam2", "camera_pose.rotation", "unit"]),
     ("opencv", lambda p: _opencv_without(p, "K"), ["bad.yml", "cam1", "'K'", "missing"]),
     ("opencv", lambda p: _opencv_without(p, "image_width"), ["bad.yml", "cam1", "image_size"]),
+    ("opencv", lambda p: _opencv_four_coefficients(p), ["four.yml", "cam1", "'D'", "fisheye"]),
+    ("toml", lambda p: _toml_with(p, "[ 0.0, 1671.3866928599075", "[ 0.5, 1671.3866928599075"),
+     ["int_cam01_img", "'matrix'"]),
+    ("toml", lambda p: _toml_with(p, "[ 1671.5012042021037, 0.0,", "[ 1671.5012042021037, 0.3,"),
+     ["int_cam01_img", "'matrix'", "skew"]),
     ("opencv", lambda p: _write(p / "x.yml", "%YAML:1.0\n---\nK: [closed\n"),
      ["x.yml", "FileStorage"]),
 ]
