@@ -770,12 +770,6 @@ def world_T_ref_from_args(values):
     return pose_matrix(v[:3], v[3:] / np.linalg.norm(v[3:]))
 
 
-def model_pose_matrix(model):
-    """world_T_cam (4x4) of a CameraModel."""
-    t, q = model.pose()
-    return pose_matrix(t, q)
-
-
 __all__ = ["import_kalibr", "import_ros", "import_opencv", "import_toml", "export_kalibr",
            "export_ros", "export_opencv", "export_opencv_camera", "export_toml", "choose_pairs",
            "parse_pairs", "make_rig", "write_rig", "check_written", "resolve_url",
