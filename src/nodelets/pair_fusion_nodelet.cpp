@@ -163,6 +163,13 @@ void PairFusionNodelet::start() {
   rig_ = loadRigParameter(params_.rig_path);
   const auto pairs = selectPairs(pnh, rig_, params_.rig_path);
 
+  // The transport before the model: a missing plugin fails in milliseconds, not after loading.
+  it_ = std::make_unique<image_transport::ImageTransport>(nh);
+  try {
+    params_.built_in_decoder = useBuiltInDecoder(*it_, params_.image_transport, params_.decoder);
+  } catch (const std::exception& e) {
+    throw StartGuard::Failure("~" + std::string(e.what()));
+  }
   Network::Options network_options;
   network_options.threads = params_.threads;
   network_options.precision = params_.precision;
@@ -184,12 +191,6 @@ void PairFusionNodelet::start() {
                fusion_->imageSize(), network_->metadata().gpe_frame.c_str(),
                precisionName(params_.precision), pairs.size());
 
-  it_ = std::make_unique<image_transport::ImageTransport>(nh);
-  try {
-    params_.built_in_decoder = useBuiltInDecoder(*it_, params_.image_transport, params_.decoder);
-  } catch (const std::exception& e) {
-    throw StartGuard::Failure("~" + std::string(e.what()));
-  }
   if (params_.use_tf) {
     tf_buffer_ = std::make_unique<tf2_ros::Buffer>();
     tf_listener_ = std::make_unique<tf2_ros::TransformListener>(*tf_buffer_, nh);
