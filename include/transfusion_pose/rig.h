@@ -34,8 +34,15 @@ struct Rig {
 };
 
 // Parses and validates a rig YAML (format in README). Intrinsics are a camera_calibration_parsers
-// YAML path relative to the rig file, or inline with the same keys.
+// YAML path relative to the rig file or a camera_info_manager URL (resolveCalibrationUrl), or
+// inline with the same keys.
 Rig loadRig(const std::string& path);
+// A camera_info_manager URL or a plain path -> the file path: ${NAME} -> camera_name,
+// ${ROS_HOME} -> $ROS_HOME (else ~/.ros), file:///abs/path, package://PKG/rest (PKG found on
+// ROS_PACKAGE_PATH by its package.xml, as rospack does; the core stays ROS-free), a relative path
+// against base_dir. Throws RigError for another scheme or a package that is not found.
+std::string resolveCalibrationUrl(const std::string& url, const std::string& base_dir,
+                                  const std::string& camera_name);
 // Parses a camera_calibration_parsers YAML file into intrinsics (throws RigError naming the file).
 CameraIntrinsics loadCalibrationYaml(const std::string& path);
 

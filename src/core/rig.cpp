@@ -4,7 +4,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <regex>
 #include <set>
 #include <sstream>
 
@@ -152,6 +155,41 @@ Eigen::Isometry3d parsePose(const YAML::Node& camera, const Context& ctx) {
   return world_T_cam;
 }
 
+void replaceAll(std::string& s, const std::string& from, const std::string& to) {
+  for (size_t at = s.find(from); at != std::string::npos; at = s.find(from, at + to.size()))
+    s.replace(at, from.size(), to);
+}
+
+// The <name> of dir/package.xml, "" when there is none.
+std::string packageName(const std::filesystem::path& dir) {
+  std::ifstream in(dir / "package.xml");
+  if (!in) return "";
+  std::stringstream text;
+  text << in.rdbuf();
+  std::smatch m;
+  const std::string xml = text.str();
+  static const std::regex name_tag(R"(<name>\s*([^<\s]+)\s*</name>)");
+  return std::regex_search(xml, m, name_tag) ? m[1].str() : "";
+}
+
+// rospack's crawl, bounded: <root>/<pkg> first (Debian's /usr/share/<pkg>), then the tree below,
+// not descending into packages, hidden folders or CATKIN_IGNOREd ones.
+std::filesystem::path findPackage(const std::filesystem::path& root, const std::string& pkg,
+                                  int depth) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (packageName(root) == pkg) return root;
+  if (packageName(root / pkg) == pkg) return root / pkg;
+  if (depth == 0 || fs::exists(root / "package.xml", ec) || fs::exists(root / "CATKIN_IGNORE", ec))
+    return {};
+  for (fs::directory_iterator it(root, ec), end; !ec && it != end; it.increment(ec)) {
+    if (!it->is_directory(ec) || it->path().filename().string().rfind('.', 0) == 0) continue;
+    const fs::path found = findPackage(it->path(), pkg, depth - 1);
+    if (!found.empty()) return found;
+  }
+  return {};
+}
+
 RigCamera parseCamera(const YAML::Node& node, size_t index, const std::filesystem::path& rig_dir,
                       const std::string& file) {
   Context ctx{"rig file '" + file + "': camera #" + std::to_string(index)};
@@ -166,11 +204,15 @@ RigCamera parseCamera(const YAML::Node& node, size_t index, const std::filesyste
 
   const YAML::Node intrinsics = child(node, "", "intrinsics", ctx);
   if (intrinsics.IsScalar()) {
-    // A camera_calibration_parsers file, relative to the rig file's directory.
-    std::filesystem::path calib = intrinsics.as<std::string>();
-    if (calib.is_relative()) calib = rig_dir / calib;
-    const Context calib_ctx{ctx.where + ": intrinsics file '" + calib.string() + "'"};
-    camera.intrinsics = parseIntrinsics(loadYaml(calib.string(), calib_ctx), calib_ctx);
+    // A camera_calibration_parsers file: a path relative to the rig file, or a URL.
+    std::string calib;
+    try {
+      calib = resolveCalibrationUrl(intrinsics.as<std::string>(), rig_dir.string(), camera.name);
+    } catch (const RigError& e) {
+      ctx.fail("intrinsics", e.what());
+    }
+    const Context calib_ctx{ctx.where + ": intrinsics file '" + calib + "'"};
+    camera.intrinsics = parseIntrinsics(loadYaml(calib, calib_ctx), calib_ctx);
   } else {
     const Context inline_ctx{ctx.where + ": inline intrinsics"};
     camera.intrinsics = parseIntrinsics(intrinsics, inline_ctx);
@@ -185,6 +227,37 @@ RigCamera parseCamera(const YAML::Node& node, size_t index, const std::filesyste
 }
 
 }  // namespace
+
+std::string resolveCalibrationUrl(const std::string& url, const std::string& base_dir,
+                                  const std::string& camera_name) {
+  std::string path = url;
+  const char* ros_home = std::getenv("ROS_HOME");
+  const char* home = std::getenv("HOME");
+  replaceAll(path, "${NAME}", camera_name);
+  replaceAll(path, "${ROS_HOME}",
+             ros_home && *ros_home ? ros_home : std::string(home ? home : "") + "/.ros");
+  const std::string file = "file://", package = "package://";
+  if (path.rfind(file, 0) == 0) return path.substr(file.size());
+  if (path.rfind(package, 0) == 0) {
+    const std::string rest = path.substr(package.size());
+    const std::string pkg = rest.substr(0, rest.find('/'));
+    const std::string inside = rest.size() > pkg.size() ? rest.substr(pkg.size() + 1) : "";
+    const char* env = std::getenv("ROS_PACKAGE_PATH");
+    std::stringstream roots(env ? env : "");
+    for (std::string root; std::getline(roots, root, ':');) {
+      if (root.empty()) continue;
+      const std::filesystem::path dir = findPackage(root, pkg, 3);
+      if (!dir.empty()) return (dir / inside).string();
+    }
+    throw RigError("'" + url + "': package '" + pkg + "' not found on ROS_PACKAGE_PATH ('" +
+                   (env ? env : "") + "')");
+  }
+  static const std::regex scheme(R"(^[A-Za-z][A-Za-z0-9+.-]*://)");
+  if (std::regex_search(path, scheme))
+    throw RigError("'" + url + "': unsupported URL scheme (file:// and package:// are)");
+  const std::filesystem::path p(path);
+  return (p.is_relative() ? std::filesystem::path(base_dir) / p : p).string();
+}
 
 int Rig::index(const std::string& camera_name) const {
   for (size_t i = 0; i < cameras.size(); ++i)

@@ -9,13 +9,15 @@ Format (YAML), metres, poses of each camera's optical frame in ``world_frame``::
         camera_info_topic: /cam1/camera_info
         frame_id: cam1_optical_frame
         intrinsics: calib/cam1.yaml   # camera_calibration_parsers YAML relative to this file,
-                                      # or the same keys inline as a mapping
+                                      # a camera_info_manager URL (file://, package://,
+                                      # ${NAME}, ${ROS_HOME}), or the same keys inline
         pose: {translation: [x, y, z], rotation: [qx, qy, qz, qw]}
     pairs: [[cam1, cam3], [cam2, cam4]]
 
 Every problem is reported as a ValueError naming the file, the camera and the key.
 """
 import os
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -153,6 +155,59 @@ def load_intrinsics(path):
     return parse_intrinsics(data, _Where(path))
 
 
+def _package_name(folder):
+    try:
+        with open(os.path.join(folder, "package.xml")) as f:
+            m = re.search(r"<name>\s*([^<\s]+)\s*</name>", f.read())
+    except OSError:
+        return ""
+    return m.group(1) if m else ""
+
+
+def _find_package(root, pkg, depth=3):
+    """rospack's crawl, bounded: <root>/<pkg> first (Debian's /usr/share/<pkg>), then the tree
+    below, not descending into packages, hidden or CATKIN_IGNOREd folders (as rig.cpp)."""
+    if _package_name(root) == pkg:
+        return root
+    if _package_name(os.path.join(root, pkg)) == pkg:
+        return os.path.join(root, pkg)
+    if depth == 0 or any(os.path.exists(os.path.join(root, f))
+                         for f in ("package.xml", "CATKIN_IGNORE")):
+        return None
+    try:
+        entries = sorted(os.scandir(root), key=lambda e: e.name)
+    except OSError:
+        return None
+    for e in entries:
+        if e.is_dir() and not e.name.startswith("."):
+            found = _find_package(e.path, pkg, depth - 1)
+            if found:
+                return found
+    return None
+
+
+def resolve_url(url, base_dir, camera_name=""):
+    """A camera_info_manager URL or a plain path -> the file path (rig.cpp resolveCalibrationUrl):
+    ${NAME} -> camera_name, ${ROS_HOME} -> $ROS_HOME (else ~/.ros), file:///abs/path,
+    package://PKG/rest (PKG found on ROS_PACKAGE_PATH by its package.xml, no rospkg needed), a
+    relative path against base_dir. ValueError for another scheme or an unknown package."""
+    ros_home = os.environ.get("ROS_HOME") or os.path.join(os.path.expanduser("~"), ".ros")
+    path = url.replace("${NAME}", camera_name).replace("${ROS_HOME}", ros_home)
+    if path.startswith("file://"):
+        return path[len("file://"):]
+    if path.startswith("package://"):
+        pkg, _, rest = path[len("package://"):].partition("/")
+        env = os.environ.get("ROS_PACKAGE_PATH", "")
+        for root in env.split(":"):
+            found = _find_package(root, pkg) if root else None
+            if found:
+                return os.path.join(found, rest)
+        raise ValueError(f"'{url}': package '{pkg}' not found on ROS_PACKAGE_PATH ('{env}')")
+    if re.match(r"[A-Za-z][A-Za-z0-9+.-]*://", path):
+        raise ValueError(f"'{url}': unsupported URL scheme (file:// and package:// are)")
+    return path if os.path.isabs(path) else os.path.join(base_dir, path)
+
+
 def load_rig(path):
     """Read and validate a rig file; returns a Rig."""
     path = str(path)
@@ -183,7 +238,10 @@ def load_rig(path):
                 raise where.error(key, "must not be empty")
         intr = _require(cd, "intrinsics", where)
         if isinstance(intr, str):
-            ipath = intr if os.path.isabs(intr) else os.path.join(base, intr)
+            try:
+                ipath = resolve_url(intr, base, name)
+            except ValueError as e:
+                raise where.error("intrinsics", str(e)) from None
             idata = _load_yaml(ipath)
             iwhere = _Where(f"{ipath} (intrinsics of {path})", name)
             width, height, K, D, model = parse_intrinsics(idata, iwhere, name)

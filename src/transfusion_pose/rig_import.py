@@ -32,7 +32,7 @@ import yaml
 
 from .camera_model import CameraModel, quaternion_to_matrix
 from .rig import (Rig, RigCamera, _Dumper, _flowify, _load_yaml, _Where, intrinsics_dict,
-                  load_rig, parse_intrinsics)
+                  load_rig, parse_intrinsics, resolve_url)
 
 # Rotations read from files are re-orthonormalised when they are this close to a rotation:
 # calibration files print 5-8 digits (the Kalibr wiki's own example has 5), so R R^T - I is
@@ -287,27 +287,6 @@ def export_kalibr(rig, path):
 
 
 # --- ROS camera_calibration + extrinsics ------------------------------------------------------
-def resolve_url(url, base_dir, camera_name=""):
-    """A file path for a camera_info_manager URL (file://, package://) or a plain path (relative
-    to base_dir). ${NAME} and ${ROS_HOME} are substituted as camera_info_manager does."""
-    ros_home = os.environ.get("ROS_HOME") or os.path.join(os.path.expanduser("~"), ".ros")
-    url = url.replace("${NAME}", camera_name).replace("${ROS_HOME}", ros_home)
-    if url.startswith("file://"):
-        return url[len("file://"):]
-    if url.startswith("package://"):
-        pkg, _, rest = url[len("package://"):].partition("/")
-        try:
-            import rospkg  # only needed for package:// URLs
-            return os.path.join(rospkg.RosPack().get_path(pkg), rest)
-        except ImportError:
-            raise ValueError(f"{url}: package:// URLs need python3-rospkg") from None
-        except rospkg.ResourceNotFound:
-            raise ValueError(f"{url}: package {pkg!r} not found on ROS_PACKAGE_PATH") from None
-    if re.match(r"[A-Za-z][A-Za-z0-9+.-]*://", url):
-        raise ValueError(f"{url}: unsupported URL scheme (file:// and package:// are)")
-    return url if os.path.isabs(url) else os.path.join(base_dir, url)
-
-
 def _pose_entry(entry, where):
     """(R_cw, t_cw) from camera_pose or world_to_camera (exactly one)."""
     has_pose, has_ext = "camera_pose" in entry, "world_to_camera" in entry

@@ -253,3 +253,29 @@ TEST(Rig, CalibrationFileErrorsNameTheFile) {
       rigErrorOf([&] { loadCalibrationYaml(kFixtures + "calib/none.yaml"); }).find("cannot open"),
       std::string::npos);
 }
+
+// Shared with test/python/test_rig.py (test_calibration_urls_resolve_like_camera_info_manager).
+TEST(Rig, CalibrationUrlsResolveLikeCameraInfoManager) {
+  setenv("ROS_HOME", (kFixtures + "ros_home").c_str(), 1);
+  setenv("ROS_PACKAGE_PATH", ("/nonexistent:" + kSource).c_str(), 1);
+  const Rig rig = loadRig(kFixtures + "calibration_urls.yaml");
+  EXPECT_NEAR(rig.camera("left").intrinsics.K(0, 0), 520.0, 1e-12);
+  EXPECT_NEAR(rig.camera("right").intrinsics.K(0, 0), 510.0, 1e-12);
+  const auto message = [](const std::string& file) {
+    try {
+      loadRig(kFixtures + file);
+    } catch (const RigError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  const std::string scheme = message("unsupported_url.yaml");
+  EXPECT_NE(scheme.find("camera 'left'"), std::string::npos) << scheme;
+  EXPECT_NE(scheme.find("unsupported URL scheme"), std::string::npos) << scheme;
+  setenv("ROS_PACKAGE_PATH", "/nonexistent", 1);
+  const std::string package = message("calibration_urls.yaml");
+  EXPECT_NE(package.find("camera 'right'"), std::string::npos) << package;
+  EXPECT_NE(package.find("package 'transfusion_pose' not found"), std::string::npos) << package;
+  EXPECT_EQ(resolveCalibrationUrl("calib/x.yaml", "/rigs", "c"), "/rigs/calib/x.yaml");
+  EXPECT_EQ(resolveCalibrationUrl("file:///abs/${NAME}.yaml", "/rigs", "c"), "/abs/c.yaml");
+}

@@ -141,3 +141,21 @@ def test_bad_intrinsics_file_is_named(tmp_path):
     doc["cameras"][0]["intrinsics"] = "calib/missing.yaml"
     with pytest.raises(ValueError, match="missing.yaml.*cannot read"):
         load_rig(write(tmp_path, doc))
+
+
+# Shared with test/core/test_rig.cpp (CalibrationUrlsResolveLikeCameraInfoManager).
+FIXTURES = os.path.join(os.path.dirname(__file__), "..", "data", "rigs")
+SOURCE = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+
+
+def test_calibration_urls_resolve_like_camera_info_manager(monkeypatch):
+    monkeypatch.setenv("ROS_HOME", os.path.join(FIXTURES, "ros_home"))
+    monkeypatch.setenv("ROS_PACKAGE_PATH", "/nonexistent:" + SOURCE)
+    rig = load_rig(os.path.join(FIXTURES, "calibration_urls.yaml"))
+    assert rig.camera("left").model.K[0, 0] == pytest.approx(520.0)
+    assert rig.camera("right").model.K[0, 0] == pytest.approx(510.0)
+    with pytest.raises(ValueError, match=r"left.*intrinsics.*http://.*unsupported URL scheme"):
+        load_rig(os.path.join(FIXTURES, "unsupported_url.yaml"))
+    monkeypatch.setenv("ROS_PACKAGE_PATH", "/nonexistent")
+    with pytest.raises(ValueError, match=r"right.*intrinsics.*package 'transfusion_pose' not found"):
+        load_rig(os.path.join(FIXTURES, "calibration_urls.yaml"))
