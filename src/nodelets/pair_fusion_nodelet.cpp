@@ -1,32 +1,17 @@
-// PairFusionNodelet: for each fusion pair of the rig, synchronises image + camera_info of both
-// cameras, picks the crops (external ROI / skeleton feedback / localiser / full frame) and runs
-// PairFusion in one worker thread. PairScheduler decides what the worker takes: the pairs'
-// newest sets, the same instant for every pair under overload (so triangulation keeps all views),
-// round-robin, older sets dropped and counted. Publishes Keypoints2D per view with the input
-// header, plus lazily drawn debug and heatmap images.
-#include <ros/console.h>
-// ApproximateTime prints "Detected jump back in time. Clearing message filter queues" and
-// "Messages of type N arrived out of order" on every bag loop, under the including package's
-// logger. Its header goes under a logger of its own, which quietTimeJumpLoggers() lowers to ERROR:
-// the nodelet's own reset line and counters report a loop once.
-#pragma push_macro("ROSCONSOLE_PACKAGE_NAME")
-#undef ROSCONSOLE_PACKAGE_NAME
-#define ROSCONSOLE_PACKAGE_NAME "transfusion_pose_sync"
-#include <message_filters/sync_policies/approximate_time.h>
-#pragma pop_macro("ROSCONSOLE_PACKAGE_NAME")
-
+// PairFusionNodelet: for each fusion pair of the rig (PairInput: image + camera_info of both
+// cameras, synchronised), picks the crops (external ROI / skeleton feedback / localiser / full
+// frame) and runs PairFusion in one worker thread. PairScheduler decides what the worker takes:
+// the pairs' newest sets, the same instant for every pair under overload (so triangulation keeps
+// all views), round-robin, older sets dropped and counted. When a camera goes silent, its
+// partner runs with a stand-in partner (StandInPairs) so its view is not lost. Publishes
+// Keypoints2D per view with the input header, plus lazily drawn debug and heatmap images.
 #include <cv_bridge/cv_bridge.h>
-#include <diagnostic_updater/diagnostic_updater.h>
-#include <message_filters/subscriber.h>
-#include <message_filters/sync_policies/exact_time.h>
-#include <message_filters/synchronizer.h>
 #include <nodelet/nodelet.h>
 #include <sensor_msgs/RegionOfInterest.h>
 #include <tf2_ros/transform_listener.h>
 
 #include <array>
-#include <atomic>
-#include <boost/bind/bind.hpp>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <pluginlib/class_list_macros.hpp>
@@ -35,33 +20,17 @@
 #include <vector>
 
 #include "camera_pose_source.h"
-#include "image_input.h"
 #include "log_throttle.h"
-#include "pair_fusion_parameters.h"
-#include "running_stats.h"
+#include "pair_input.h"
 #include "start_guard.h"
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/debug_image.h"
-#include "transfusion_pose/pair_scheduler.h"
 #include "transfusion_pose/person_localiser.h"
+#include "transfusion_pose/stand_in_pairs.h"
 
 namespace transfusion_pose {
 
-namespace {
-using sensor_msgs::CameraInfo;
-using sensor_msgs::CameraInfoConstPtr;
 using sensor_msgs::Image;
-using sensor_msgs::ImageConstPtr;
-using ExactPolicy = message_filters::sync_policies::ExactTime<Image, CameraInfo, Image, CameraInfo>;
-using ApproxPolicy =
-    message_filters::sync_policies::ApproximateTime<Image, CameraInfo, Image, CameraInfo>;
-constexpr int kInputs = 4;  // image a, info a, image b, info b
-
-struct InputSet {
-  ImageConstPtr image[2];
-  CameraInfoConstPtr info[2];
-};
-}  // namespace
 
 class PairFusionNodelet : public nodelet::Nodelet {
  public:
@@ -73,44 +42,32 @@ class PairFusionNodelet : public nodelet::Nodelet {
     ros::Publisher keypoints_pub;
     image_transport::Publisher debug_pub, heatmap_pub;
     ros::Subscriber roi_sub;
-    std::string crop_source = "none";  // guarded by stats_mutex_
-  };
-
-  struct Pair {
-    int index = 0, cam[2] = {0, 0};
-    std::string name;
-    ImageInput image_sub[2];
-    message_filters::Subscriber<CameraInfo> info_sub[2];
-    std::unique_ptr<message_filters::Synchronizer<ExactPolicy>> exact_sync;
-    std::unique_ptr<message_filters::Synchronizer<ApproxPolicy>> approx_sync;
-    std::atomic<uint64_t> received[kInputs] = {{0}, {0}, {0}, {0}};
-    std::atomic<uint64_t> synced{0}, processed{0}, failed{0};
-    uint64_t window_received[kInputs] = {0, 0, 0, 0}, window_synced = 0;  // sync timer only
-    bool not_synchronising = false;
-    RunningStats inference_ms, total_ms, latency_ms, localiser_ms;  // guarded by stats_mutex_
-    uint64_t localiser_runs = 0, localiser_locks = 0, localiser_nobody = 0;
-    double localiser_time = 0;  // stamp of the last localiser run (worker thread only)
   };
 
   void onInit() override;
   void start();
   void shutdown();
-  void setUpPair(int index, const std::string& a, const std::string& b);
+  std::unique_ptr<PairInput> makePair(int slot, int a, int b, bool stand_in);
+  void updateStandIns();
   void workerLoop();
-  void process(Pair& pair, const InputSet& set);
+  void process(PairInput& pair, const PairSet& set);
   // False (and the pair's failure counted and logged) when the view cannot be used.
-  bool prepareView(Pair& pair, int v, const InputSet& set, cv_bridge::CvImageConstPtr& image,
+  bool prepareView(PairInput& pair, int v, const PairSet& set, cv_bridge::CvImageConstPtr& image,
                    CameraModel& model);
-  bool localise(Pair& pair, const InputSet& set, const std::array<cv::Mat, 2>& images,
+  bool localise(PairInput& pair, const PairSet& set, const std::array<cv::Mat, 2>& images,
                 const std::array<CameraModel, 2>& models);
-  void publishNobody(Pair& pair, const InputSet& set);
-  void checkSynchronisation();
-  void diagnose(const Pair& pair, diagnostic_updater::DiagnosticStatusWrapper& status);
+  void publishNobody(PairInput& pair, const PairSet& set);
+  void publishImages(PairInput& pair, const PairSet& set, const std::array<cv::Mat, 2>& images,
+                     const std::array<ViewOutput, 2>& out, bool want_heatmaps);
 
   PairFusionParameters params_;
   Rig rig_;
   std::vector<std::unique_ptr<Camera>> cameras_;
-  std::vector<std::unique_ptr<Pair>> pairs_;
+  std::vector<std::unique_ptr<PairInput>> pairs_;  // the rig pairs (fixed after start)
+  std::mutex stand_in_mutex_;
+  // Created when first needed, then only switched on and off (callbacks may hold them).
+  std::map<std::pair<int, int>, std::unique_ptr<PairInput>> stand_ins_;  // (orphan, partner)
+  std::unique_ptr<StandInPairs> stand_in_plan_;
   std::shared_ptr<Network> network_;
   std::unique_ptr<PairFusion> fusion_;
   std::unique_ptr<PersonLocaliser> localiser_;  // none: full frame until a skeleton exists
@@ -120,12 +77,11 @@ class PairFusionNodelet : public nodelet::Nodelet {
   std::unique_ptr<CameraPoseSource> poses_;
   ros::Subscriber skeleton_sub_;
   std::unique_ptr<diagnostic_updater::Updater> updater_;
-  ros::WallTimer diagnostics_timer_, sync_timer_;
+  ros::WallTimer diagnostics_timer_, sync_timer_, stand_in_timer_;
   std::mutex policy_mutex_;
   std::unique_ptr<CropPolicy> policy_;
-  std::unique_ptr<PairScheduler<InputSet>> scheduler_;
+  std::unique_ptr<PairScheduler<PairSet>> scheduler_;
   std::thread worker_;
-  std::mutex stats_mutex_;
   StartGuard guard_;
   LogThrottle throttle_;
 };
@@ -140,15 +96,13 @@ void PairFusionNodelet::shutdown() {
   if (scheduler_) scheduler_->stop();
   if (worker_.joinable()) worker_.join();
   // Inputs go first, while what their callbacks touch still exists.
-  sync_timer_.stop();
-  diagnostics_timer_.stop();
+  for (ros::WallTimer* timer : {&sync_timer_, &diagnostics_timer_, &stand_in_timer_}) timer->stop();
   skeleton_sub_.shutdown();
-  for (auto& pair : pairs_)
-    for (int v = 0; v < 2; ++v) {
-      pair->image_sub[v].unsubscribe();
-      pair->info_sub[v].unsubscribe();
-    }
-  pairs_.clear();
+  for (auto& pair : pairs_) pair->unsubscribe();
+  {
+    std::lock_guard<std::mutex> lock(stand_in_mutex_);
+    for (auto& entry : stand_ins_) entry.second->unsubscribe();
+  }
   for (auto& camera : cameras_) camera->roi_sub.shutdown();
 }
 
@@ -162,7 +116,6 @@ void PairFusionNodelet::start() {
     NODELET_WARN("~precision: bf16 requested, but %s", bf16Support().detail.c_str());
   rig_ = loadRigParameter(params_.rig_path);
   const auto pairs = selectPairs(pnh, rig_, params_.rig_path);
-
   // The transport before the model: a missing plugin fails in milliseconds, not after loading.
   it_ = std::make_unique<image_transport::ImageTransport>(nh);
   try {
@@ -190,7 +143,6 @@ void PairFusionNodelet::start() {
   NODELET_INFO("loaded %s (%d px, gpe frame %s, %s), %zu pair(s)", params_.model_path.c_str(),
                fusion_->imageSize(), network_->metadata().gpe_frame.c_str(),
                precisionName(params_.precision), pairs.size());
-
   if (params_.use_tf) {
     tf_buffer_ = std::make_unique<tf2_ros::Buffer>();
     tf_listener_ = std::make_unique<tf2_ros::TransformListener>(*tf_buffer_, nh);
@@ -198,8 +150,8 @@ void PairFusionNodelet::start() {
   poses_ = std::make_unique<CameraPoseSource>(rig_, params_.rig_path, tf_buffer_.get(),
                                               params_.tf_timeout,
                                               ROSCONSOLE_DEFAULT_NAME "." + getName());
-  std::vector<bool> used(rig_.cameras.size(), false);
-  for (const auto& p : pairs) used[rig_.index(p.first)] = used[rig_.index(p.second)] = true;
+  std::vector<std::pair<int, int>> indices;
+  for (const auto& p : pairs) indices.emplace_back(rig_.index(p.first), rig_.index(p.second));
   for (size_t c = 0; c < rig_.cameras.size(); ++c) {
     cameras_.push_back(std::make_unique<Camera>());
     Camera& camera = *cameras_.back();
@@ -209,7 +161,9 @@ void PairFusionNodelet::start() {
     pnh.param(name + "/image_topic", camera.rig.image_topic, camera.rig.image_topic);
     pnh.param(name + "/camera_info_topic", camera.rig.camera_info_topic,
               camera.rig.camera_info_topic);
-    if (!used[c]) continue;  // publishers and ROI subscribers only for cameras in a pair
+    bool used = false;  // publishers and ROI subscribers only for cameras in a pair
+    for (const auto& p : indices) used = used || p.first == int(c) || p.second == int(c);
+    if (!used) continue;
     camera.keypoints_pub = nh.advertise<Keypoints2D>(name + "/keypoints", 5);
     camera.debug_pub = it_->advertise(name + "/debug_image", 1);
     camera.heatmap_pub = it_->advertise(name + "/heatmap_image", 1);
@@ -228,123 +182,127 @@ void PairFusionNodelet::start() {
     policy_->setRoot(Eigen::Vector3d(msg->root.x, msg->root.y, msg->root.z),
                      msg->header.stamp.toSec());
   });
-
-  scheduler_ =
-      std::make_unique<PairScheduler<InputSet>>(static_cast<int>(pairs.size()), params_.scheduler);
+  // Scheduler slots: the rig pairs, then one per camera for its stand-in pairs.
+  scheduler_ = std::make_unique<PairScheduler<PairSet>>(
+      static_cast<int>(indices.size() + rig_.cameras.size()), params_.scheduler);
+  if (params_.stand_in)
+    stand_in_plan_ = std::make_unique<StandInPairs>(rig_, indices, params_.camera_timeout);
   updater_ = std::make_unique<diagnostic_updater::Updater>(nh, pnh, getName());
   updater_->setHardwareID("transfusion_pose");
-  if (params_.built_in_decoder && params_.image_transport == "compressed" &&
-      params_.decoder == CompressedDecoder::kAuto)
+  if (params_.built_in_decoder && params_.decoder == CompressedDecoder::kAuto)
     NODELET_WARN(
         "image_transport 'compressed': the plugin (package %s) is not installed; "
         "decoding <image_topic>/compressed with OpenCV",
         transportPackage("compressed").c_str());
-  for (size_t i = 0; i < pairs.size(); ++i)
-    setUpPair(static_cast<int>(i), pairs[i].first, pairs[i].second);
+  for (size_t i = 0; i < indices.size(); ++i)
+    pairs_.push_back(makePair(static_cast<int>(i), indices[i].first, indices[i].second, false));
   diagnostics_timer_ = nh.createWallTimer(
       ros::WallDuration(1.0), [this](const ros::WallTimerEvent&) { updater_->force_update(); });
-  sync_timer_ = nh.createWallTimer(ros::WallDuration(params_.sync_check_period),
-                                   [this](const ros::WallTimerEvent&) { checkSynchronisation(); });
+  sync_timer_ = nh.createWallTimer(
+      ros::WallDuration(params_.sync_check_period), [this](const ros::WallTimerEvent&) {
+        for (auto& pair : pairs_) {
+          const std::string warning = pair->checkSynchronisation(params_);
+          if (!warning.empty()) NODELET_WARN("%s", warning.c_str());
+        }
+        // (stand-ins are checked by the plan, not the counts)
+      });
+  if (stand_in_plan_)
+    stand_in_timer_ = nh.createWallTimer(ros::WallDuration(0.25),
+                                         [this](const ros::WallTimerEvent&) { updateStandIns(); });
   worker_ = std::thread(&PairFusionNodelet::workerLoop, this);
 }
 
-void PairFusionNodelet::setUpPair(int index, const std::string& a, const std::string& b) {
-  pairs_.push_back(std::make_unique<Pair>());
-  Pair* p = pairs_.back().get();
-  p->index = index;
-  p->cam[0] = rig_.index(a);
-  p->cam[1] = rig_.index(b);
-  p->name = a + "-" + b;
-  ros::NodeHandle& nh = getNodeHandle();
-  for (int v = 0; v < 2; ++v) {
-    const RigCamera& rc = cameras_[p->cam[v]]->rig;
-    p->image_sub[v].subscribe(*it_, nh, rc.image_topic, params_.image_transport,
-                              params_.built_in_decoder, getPrivateNodeHandle());
-    p->info_sub[v].subscribe(nh, rc.camera_info_topic, 1);
-    p->image_sub[v].registerCallback([p, v](const ImageConstPtr&) { ++p->received[2 * v]; });
-    p->info_sub[v].registerCallback(
-        [p, v](const CameraInfoConstPtr&) { ++p->received[2 * v + 1]; });
-  }
-  // boost::bind, not a lambda: the Synchronizer calls it with 9 arguments (unused ones NullType).
-  namespace ph = boost::placeholders;
-  const auto on_set = [this, p](const ImageConstPtr& ia, const CameraInfoConstPtr& ca,
-                                const ImageConstPtr& ib, const CameraInfoConstPtr& cb) {
-    ++p->synced;
-    scheduler_->offer(p->index, ia->header.stamp.toSec(), InputSet{{ia, ib}, {ca, cb}});
-  };
-  const auto callback = boost::bind<void>(on_set, ph::_1, ph::_2, ph::_3, ph::_4);
-  if (params_.approximate_sync) {
-    ApproxPolicy policy(params_.queue_size);
-    policy.setMaxIntervalDuration(ros::Duration(params_.slop));
-    policy.setReset(true);  // clear the queues when (sim) time jumps back: bag loops
-    p->approx_sync = std::make_unique<message_filters::Synchronizer<ApproxPolicy>>(
-        static_cast<const ApproxPolicy&>(policy), p->image_sub[0], p->info_sub[0], p->image_sub[1],
-        p->info_sub[1]);
-    p->approx_sync->registerCallback(callback);
-  } else {
-    ExactPolicy policy(params_.queue_size);
-    policy.setReset(true);
-    p->exact_sync = std::make_unique<message_filters::Synchronizer<ExactPolicy>>(
-        static_cast<const ExactPolicy&>(policy), p->image_sub[0], p->info_sub[0], p->image_sub[1],
-        p->info_sub[1]);
-    p->exact_sync->registerCallback(callback);
-  }
-  updater_->add("pair " + p->name, [this, p](diagnostic_updater::DiagnosticStatusWrapper& status) {
-    diagnose(*p, status);
+std::unique_ptr<PairInput> PairFusionNodelet::makePair(int slot, int a, int b, bool stand_in) {
+  auto pair = std::make_unique<PairInput>(slot, a, b, cameras_[a]->rig, cameras_[b]->rig, stand_in);
+  PairInput* p = pair.get();
+  p->subscribe(
+      *it_, getNodeHandle(), getPrivateNodeHandle(), params_,
+      [this](PairSet&& set) {
+        const double stamp = set.image[0]->header.stamp.toSec();
+        scheduler_->offer(set.pair->slot, stamp, std::move(set));
+      },
+      [this](int camera, const Image& image) {
+        if (!stand_in_plan_) return;
+        std::lock_guard<std::mutex> lock(stand_in_mutex_);
+        stand_in_plan_->heard(camera, image.header.stamp.toSec());
+      });
+  updater_->add("pair " + p->name, [this, p](diagnostic_updater::DiagnosticStatusWrapper& s) {
+    p->diagnose(s, scheduler_->counters(p->slot), poses_->missing(p->cam[0]),
+                poses_->missing(p->cam[1]), scheduler_->restarts());
   });
-  NODELET_INFO("pair %d %s: %s + %s (%s%s), %s sync, queue %d", index, p->name.c_str(),
-               cameras_[p->cam[0]]->rig.image_topic.c_str(),
-               cameras_[p->cam[1]]->rig.image_topic.c_str(), params_.image_transport.c_str(),
-               params_.built_in_decoder ? ", OpenCV decoder" : "",
+  NODELET_INFO("pair %d %s: %s + %s (%s%s), %s sync, queue %d", slot, p->name.c_str(),
+               p->camera[0].image_topic.c_str(), p->camera[1].image_topic.c_str(),
+               params_.image_transport.c_str(), params_.built_in_decoder ? ", OpenCV decoder" : "",
                params_.approximate_sync ? "approximate" : "exact", params_.queue_size);
+  return pair;
+}
+
+void PairFusionNodelet::updateStandIns() {
+  std::lock_guard<std::mutex> lock(stand_in_mutex_);
+  const std::vector<StandIn> plan = stand_in_plan_->plan();
+  for (auto& entry : stand_ins_) {
+    const StandIn key{entry.first.first, entry.first.second};
+    const bool wanted = std::find(plan.begin(), plan.end(), key) != plan.end();
+    if (entry.second->active.exchange(wanted) != wanted)
+      NODELET_WARN("%s %s", wanted ? "a camera is silent again: running" : "stopping",
+                   entry.second->name.c_str());
+  }
+  for (const StandIn& s : plan) {
+    auto& slot = stand_ins_[{s.orphan, s.partner}];
+    if (slot) continue;
+    // Scheduler slot: after the rig pairs, one per orphan camera.
+    slot = makePair(static_cast<int>(pairs_.size()) + s.orphan, s.orphan, s.partner, true);
+    NODELET_WARN("camera silent: running %s so that %s keeps its view", slot->name.c_str(),
+                 slot->camera[0].name.c_str());
+  }
 }
 
 void PairFusionNodelet::workerLoop() {
-  int index = 0;
-  InputSet set;
-  while (scheduler_->take(&index, &set)) {
-    Pair& pair = *pairs_[static_cast<size_t>(index)];
+  int slot = 0;
+  PairSet set;
+  while (scheduler_->take(&slot, &set)) {
+    PairInput& pair = *set.pair;
     try {
       process(pair, set);
     } catch (const std::exception& e) {
       ++pair.failed;
-      NODELET_ERROR_THROTTLE(5.0, "pair %s: %s", pair.name.c_str(), e.what());
+      if (throttle_.due("exception " + pair.name))
+        NODELET_ERROR("pair %s: %s", pair.name.c_str(), e.what());
     }
   }
 }
 
-bool PairFusionNodelet::prepareView(Pair& pair, int v, const InputSet& set,
+bool PairFusionNodelet::prepareView(PairInput& pair, int v, const PairSet& set,
                                     cv_bridge::CvImageConstPtr& image, CameraModel& model) {
-  const Camera& camera = *cameras_[pair.cam[v]];
+  const RigCamera& camera = pair.camera[v];
   const Image& msg = *set.image[v];
-  std::string problem = viewInputProblem(msg, *set.info[v], camera.rig), kind = "input";
+  std::string problem = viewInputProblem(msg, *set.info[v], camera), kind = "input";
   if (problem.empty()) {
     kind = "encoding";
     try {
       image = cv_bridge::toCvShare(set.image[v], sensor_msgs::image_encodings::BGR8);
     } catch (const std::exception& e) {
-      problem = camera.rig.image_topic + ": cannot convert the image to bgr8 (" + e.what() + ")";
+      problem = camera.image_topic + ": cannot convert the image to bgr8 (" + e.what() + ")";
     }
   }
   if (problem.empty()) {
     kind = "calibration";
-    const std::string& frame =
-        msg.header.frame_id.empty() ? camera.rig.frame_id : msg.header.frame_id;
+    const std::string& frame = msg.header.frame_id.empty() ? camera.frame_id : msg.header.frame_id;
     try {
       model = CameraModel(toIntrinsics(*set.info[v]),
-                          poses_->worldTcam(pair.cam[v], frame, msg.header.stamp), camera.rig.name);
+                          poses_->worldTcam(pair.cam[v], frame, msg.header.stamp), camera.name);
     } catch (const std::exception& e) {
-      problem = camera.rig.camera_info_topic + ": " + e.what();
+      problem = camera.camera_info_topic + ": " + e.what();
     }
   }
   if (problem.empty()) return true;
   ++pair.failed;
-  if (throttle_.due(kind + " " + camera.rig.name))
+  if (throttle_.due(kind + " " + camera.name))
     NODELET_ERROR("%s; skipping pair %s", problem.c_str(), pair.name.c_str());
   return false;
 }
 
-void PairFusionNodelet::process(Pair& pair, const InputSet& set) {
+void PairFusionNodelet::process(PairInput& pair, const PairSet& set) {
   const ros::WallTime start = ros::WallTime::now();
   std::array<cv_bridge::CvImageConstPtr, 2> cv_images;
   std::array<CameraModel, 2> models;
@@ -365,51 +323,59 @@ void PairFusionNodelet::process(Pair& pair, const InputSet& set) {
       inputs[v].crop = policy_->choose(models[v], fusion_->imageSize(),
                                        set.image[v]->header.stamp.toSec(), &source);
     }
-    std::lock_guard<std::mutex> lock(stats_mutex_);
-    cameras_[pair.cam[v]]->crop_source = toString(source);
+    std::lock_guard<std::mutex> lock(pair.stats_mutex);
+    pair.crop_source[v] = toString(source);
   }
-  Camera* cams[2] = {cameras_[pair.cam[0]].get(), cameras_[pair.cam[1]].get()};
-  const bool want_heatmaps =
-      cams[0]->heatmap_pub.getNumSubscribers() > 0 || cams[1]->heatmap_pub.getNumSubscribers() > 0;
+  const int views = pair.stand_in ? 1 : 2;  // a stand-in publishes its orphan's view only
+  bool want_heatmaps = false;
+  for (int v = 0; v < views; ++v)
+    want_heatmaps = want_heatmaps || cameras_[pair.cam[v]]->heatmap_pub.getNumSubscribers() > 0;
   PairFusionOptions options = fusion_->options();
   options.keep_heatmaps = want_heatmaps;  // lazy: copy heatmaps only when someone looks
   fusion_->setOptions(options);
   const std::array<ViewOutput, 2> out = fusion_->run(inputs[0], inputs[1]);
-  for (int v = 0; v < 2; ++v) {
+  for (int v = 0; v < views; ++v) {
     const Image& msg = *set.image[v];
-    Keypoints2D keypoints = toKeypoints(out[v].joints, out[v].crop, cams[v]->rig.name,
+    Keypoints2D keypoints = toKeypoints(out[v].joints, out[v].crop, pair.camera[v].name,
                                         static_cast<int>(msg.width), static_cast<int>(msg.height));
     keypoints.header = msg.header;
-    cams[v]->keypoints_pub.publish(keypoints);
+    cameras_[pair.cam[v]]->keypoints_pub.publish(keypoints);
   }
   ++pair.processed;
   {
-    std::lock_guard<std::mutex> lock(stats_mutex_);
+    std::lock_guard<std::mutex> lock(pair.stats_mutex);
     pair.inference_ms.add(fusion_->lastStageTimes().inference_ms);
     pair.total_ms.add((ros::WallTime::now() - start).toSec() * 1e3);
     // In seconds: a Time difference beyond 2^31 s (a bogus stamp) would throw.
     pair.latency_ms.add((ros::Time::now().toSec() - set.image[0]->header.stamp.toSec()) * 1e3);
   }
-  for (int v = 0; v < 2; ++v) {
+  publishImages(pair, set, images, out, want_heatmaps);
+}
+
+void PairFusionNodelet::publishImages(PairInput& pair, const PairSet& set,
+                                      const std::array<cv::Mat, 2>& images,
+                                      const std::array<ViewOutput, 2>& out, bool want_heatmaps) {
+  for (int v = 0; v < (pair.stand_in ? 1 : 2); ++v) {
+    Camera& camera = *cameras_[pair.cam[v]];
     const std_msgs::Header& header = set.image[v]->header;
-    if (cams[v]->debug_pub.getNumSubscribers() > 0) {
+    if (camera.debug_pub.getNumSubscribers() > 0) {
       std::string label;
       {
-        std::lock_guard<std::mutex> lock(stats_mutex_);
-        label = cams[v]->rig.name + " crop: " + cams[v]->crop_source;
+        std::lock_guard<std::mutex> lock(pair.stats_mutex);
+        label = camera.rig.name + " crop: " + pair.crop_source[v];
       }
-      cams[v]->debug_pub.publish(
+      camera.debug_pub.publish(
           cv_bridge::CvImage(header, "bgr8", drawView(images[v], out[v], label)).toImageMsg());
     }
-    if (want_heatmaps && cams[v]->heatmap_pub.getNumSubscribers() > 0) {
+    if (want_heatmaps && camera.heatmap_pub.getNumSubscribers() > 0) {
       const cv::Mat blend = drawHeatmaps(images[v], out[v], network_->metadata());
       if (!blend.empty())
-        cams[v]->heatmap_pub.publish(cv_bridge::CvImage(header, "bgr8", blend).toImageMsg());
+        camera.heatmap_pub.publish(cv_bridge::CvImage(header, "bgr8", blend).toImageMsg());
     }
   }
 }
 
-bool PairFusionNodelet::localise(Pair& pair, const InputSet& set,
+bool PairFusionNodelet::localise(PairInput& pair, const PairSet& set,
                                  const std::array<cv::Mat, 2>& images,
                                  const std::array<CameraModel, 2>& models) {
   const double stamp = set.image[0]->header.stamp.toSec();
@@ -423,10 +389,13 @@ bool PairFusionNodelet::localise(Pair& pair, const InputSet& set,
   // full frames.
   const auto roots = localiser_->locate({images[0], images[1]}, {&models[0], &models[1]});
   pair.localiser_time = stamp;
-  std::lock_guard<std::mutex> lock(policy_mutex_);
-  const bool seed = policy_->applyLocaliser(roots.empty() ? nullptr : &roots[0].position, stamp,
-                                            localiser_->options().merge_distance);
-  std::lock_guard<std::mutex> stats(stats_mutex_);
+  bool seed = false;
+  {
+    std::lock_guard<std::mutex> lock(policy_mutex_);
+    seed = policy_->applyLocaliser(roots.empty() ? nullptr : &roots[0].position, stamp,
+                                   localiser_->options().merge_distance);
+  }
+  std::lock_guard<std::mutex> stats(pair.stats_mutex);
   ++pair.localiser_runs;
   pair.localiser_locks += seed ? 1 : 0;
   pair.localiser_nobody += roots.empty() ? 1 : 0;
@@ -434,101 +403,21 @@ bool PairFusionNodelet::localise(Pair& pair, const InputSet& set,
   return !roots.empty();
 }
 
-void PairFusionNodelet::publishNobody(Pair& pair, const InputSet& set) {
+void PairFusionNodelet::publishNobody(PairInput& pair, const PairSet& set) {
   // Nobody in view: no inference (a full-frame guess would feed a ghost skeleton back into the
-  // crops). The keypoints go out all invalid, so triangulation hears both cameras at this stamp
+  // crops). The keypoints go out all invalid, so triangulation hears the cameras at this stamp
   // and publishes an instant without joints.
-  for (int v = 0; v < 2; ++v) {
-    Camera& camera = *cameras_[pair.cam[v]];
+  for (int v = 0; v < (pair.stand_in ? 1 : 2); ++v) {
     Keypoints2D msg =
-        toKeypoints(std::vector<Joint2D>(kNumJoints), Crop(), camera.rig.name,
+        toKeypoints(std::vector<Joint2D>(kNumJoints), Crop(), pair.camera[v].name,
                     static_cast<int>(set.image[v]->width), static_cast<int>(set.image[v]->height));
     msg.crop = sensor_msgs::RegionOfInterest();
     msg.header = set.image[v]->header;
-    camera.keypoints_pub.publish(msg);
-    std::lock_guard<std::mutex> stats(stats_mutex_);
-    camera.crop_source = "nobody (localiser)";
+    cameras_[pair.cam[v]]->keypoints_pub.publish(msg);
+    std::lock_guard<std::mutex> stats(pair.stats_mutex);
+    pair.crop_source[v] = "nobody (localiser)";
   }
   ++pair.processed;
-}
-
-void PairFusionNodelet::checkSynchronisation() {
-  // image_pipeline's stereo_view pattern: raw receipts >> synchronised sets means the inputs do not
-  // synchronise (stamps differ, or the queues are too short for the network delay).
-  for (auto& pair_ptr : pairs_) {
-    Pair& pair = *pair_ptr;
-    uint64_t delta[kInputs], max_delta = 0;
-    for (int k = 0; k < kInputs; ++k) {
-      const uint64_t now = pair.received[k];
-      delta[k] = now - pair.window_received[k];
-      pair.window_received[k] = now;
-      max_delta = std::max(max_delta, delta[k]);
-    }
-    const uint64_t synced_now = pair.synced, synced = synced_now - pair.window_synced;
-    pair.window_synced = synced_now;
-    pair.not_synchronising = max_delta > 0 && max_delta >= 3 * synced;
-    if (!pair.not_synchronising) continue;
-    const RigCamera& a = cameras_[pair.cam[0]]->rig;
-    const RigCamera& b = cameras_[pair.cam[1]]->rig;
-    NODELET_WARN(
-        "pair %s: low number of synchronised image/camera_info sets in the last %.0f s (%lu):\n"
-        "\t%s: %lu\n\t%s: %lu\n\t%s: %lu\n\t%s: %lu\n"
-        "Possible issues:\n"
-        "\t* the stamps of the four topics do not match: try _approximate_sync:=true (now %s) or "
-        "a larger _slop (now %g s)\n"
-        "\t* the images arrive in bursts or late (slow network, compressed transport): increase "
-        "_queue_size (now %d)\n"
-        "\t* a camera_info is not published with every image",
-        pair.name.c_str(), params_.sync_check_period, static_cast<unsigned long>(synced),
-        a.image_topic.c_str(), static_cast<unsigned long>(delta[0]), a.camera_info_topic.c_str(),
-        static_cast<unsigned long>(delta[1]), b.image_topic.c_str(),
-        static_cast<unsigned long>(delta[2]), b.camera_info_topic.c_str(),
-        static_cast<unsigned long>(delta[3]), params_.approximate_sync ? "true" : "false",
-        params_.slop, params_.queue_size);
-  }
-}
-
-void PairFusionNodelet::diagnose(const Pair& pair,
-                                 diagnostic_updater::DiagnosticStatusWrapper& status) {
-  const Camera& a = *cameras_[pair.cam[0]];
-  const Camera& b = *cameras_[pair.cam[1]];
-  const uint64_t missing_tf = poses_->missing(pair.cam[0]) + poses_->missing(pair.cam[1]);
-  const auto counters = scheduler_->counters(pair.index);
-  const uint64_t decode_failures =
-      pair.image_sub[0].decodeFailures() + pair.image_sub[1].decodeFailures();
-  if (pair.failed > 0 && pair.processed == 0)
-    status.summary(diagnostic_msgs::DiagnosticStatus::ERROR, "every synchronised set failed");
-  else if (pair.not_synchronising)
-    status.summary(diagnostic_msgs::DiagnosticStatus::WARN, "inputs not synchronising");
-  else if (missing_tf > 0)
-    status.summary(diagnostic_msgs::DiagnosticStatus::WARN, "missing TF: using rig file poses");
-  else if (pair.synced == 0)
-    status.summary(diagnostic_msgs::DiagnosticStatus::WARN, "no synchronised input yet");
-  else
-    status.summary(diagnostic_msgs::DiagnosticStatus::OK, "running");
-  status.add("images received " + a.rig.name, static_cast<uint64_t>(pair.received[0]));
-  status.add("camera_info received " + a.rig.name, static_cast<uint64_t>(pair.received[1]));
-  status.add("images received " + b.rig.name, static_cast<uint64_t>(pair.received[2]));
-  status.add("camera_info received " + b.rig.name, static_cast<uint64_t>(pair.received[3]));
-  status.add("synchronised", static_cast<uint64_t>(pair.synced));
-  status.add("processed", static_cast<uint64_t>(pair.processed));
-  status.add("dropped", counters.dropped);
-  status.add("failed", static_cast<uint64_t>(pair.failed));
-  status.add("images not decoded", decode_failures);
-  status.add("scheduler restarts (time jumps)", scheduler_->restarts());
-  status.add("missing TF " + a.rig.name, poses_->missing(pair.cam[0]));
-  status.add("missing TF " + b.rig.name, poses_->missing(pair.cam[1]));
-  std::lock_guard<std::mutex> lock(stats_mutex_);
-  status.add("inference ms (mean)", pair.inference_ms.mean());
-  status.add("processing ms (mean)", pair.total_ms.mean());
-  status.add("latency ms stamp to keypoints (mean)", pair.latency_ms.mean());
-  status.add("latency ms stamp to keypoints (max)", pair.latency_ms.max());
-  status.add("localiser runs", pair.localiser_runs);
-  status.add("localiser locks", pair.localiser_locks);  // the track (re)started from it
-  status.add("localiser found nobody", pair.localiser_nobody);
-  status.add("localiser ms per view (mean)", pair.localiser_ms.mean());
-  status.add("crop source " + a.rig.name, a.crop_source);
-  status.add("crop source " + b.rig.name, b.crop_source);
 }
 
 }  // namespace transfusion_pose

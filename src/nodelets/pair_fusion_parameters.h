@@ -33,6 +33,8 @@ struct PairFusionParameters {
   std::string image_transport = "raw";
   CompressedDecoder decoder = CompressedDecoder::kAuto;
   bool built_in_decoder = false;  // resolved: compressed through the OpenCV decoder
+  bool stand_in = true;           // a silent camera's partner runs with a stand-in partner
+  double camera_timeout = 1.0;    // s of stamps: a camera this far behind the others is silent
   PairFusionOptions fusion;
   CropPolicyOptions crop;
   PairSchedulerOptions scheduler;
@@ -80,6 +82,8 @@ inline PairFusionParameters readPairFusionParameters(const ros::NodeHandle& pnh)
   pnh.param("history", p.scheduler.history, p.scheduler.history);
   pnh.param("max_sync_diff", p.scheduler.same_instant, p.scheduler.same_instant);
   pnh.param("image_transport", p.image_transport, p.image_transport);
+  pnh.param("stand_in", p.stand_in, p.stand_in);
+  pnh.param("camera_timeout", p.camera_timeout, p.camera_timeout);
   std::string decoder = "auto";
   pnh.param("compressed_decoder", decoder, decoder);
   try {
@@ -99,6 +103,7 @@ inline PairFusionParameters readPairFusionParameters(const ros::NodeHandle& pnh)
   positive("roi_timeout", p.crop.roi_timeout);
   positive("roi_scale", p.crop.roi_scale);
   positive("sync_check_period", p.sync_check_period);
+  positive("camera_timeout", p.camera_timeout);
   if (p.image_transport.empty()) fail("~image_transport: must not be empty (raw, compressed, ...)");
   return p;
 }

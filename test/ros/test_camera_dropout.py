@@ -1,7 +1,8 @@
 #!/usr/bin/python3
 """rostest: cam2's topics stop for frames 10..19 of dropout.bag. Skeletons keep coming from the
-other pair during the gap without stalling, and cam2's keypoints and skeletons at its stamps come
-back after it."""
+other pair during the gap without stalling; once cam2 is silent for the pair nodelet's
+camera_timeout, its partner cam4 runs with a stand-in partner and keeps its view (3-view
+skeletons); cam2's keypoints and skeletons at its stamps come back after it."""
 import os
 import sys
 import unittest
@@ -48,6 +49,23 @@ class CameraDropout(unittest.TestCase):
         for name in ("cam1", "cam3"):
             kp = self.frames(self.rec.keypoints[name])
             self.assertTrue(set(during) <= set(kp), f"{name}: {kp}")
+
+    def test_the_silent_cameras_partner_keeps_its_view(self):
+        # camera_timeout 1 s = 5 frames, then the stand-in's first sets: frames 17..19.
+        late = set(range(self.first + 7, self.last + 1))
+        kp4 = set(self.frames(self.rec.keypoints["cam4"]))
+        self.assertGreaterEqual(len(late & kp4), 2, f"cam4 keypoints at frames {sorted(kp4)}")
+        with self.rec.lock:
+            skeletons = [m for _, m in self.rec.skeletons]
+        views = {frame_of(m.header.stamp.to_nsec()): max(m.num_views) for m in skeletons
+                 if len(m.num_views)}
+        late_views = [views[f] for f in sorted(late) if f in views]
+        rospy.loginfo("dropout: views per skeleton by frame %s", sorted(views.items()))
+        self.assertTrue(late_views)
+        self.assertGreaterEqual(min(late_views), 3, f"{sorted(views.items())}")
+        stand_in = [v for k, v in self.rec.pair_diagnostics().items() if "stand-in" in k]
+        self.assertEqual(len(stand_in), 1, f"{list(self.rec.pair_diagnostics())}")
+        self.assertGreater(int(stand_in[0]["processed"]), 0, f"{stand_in[0]}")
 
     def test_skeletons_at_the_returned_camera_stamps(self):
         skeletons = set(self.frames(self.rec.skeletons))
