@@ -6,49 +6,31 @@ so each becomes one TransformStamped with header.frame_id = world_frame and chil
 the camera's frame_id. Runs as a ROS node until shut down; the rig comes from --rig or ~rig.
 """
 import argparse
-import math
 import sys
 
 import rospy
 import tf2_ros
-import yaml
 from geometry_msgs.msg import TransformStamped
+
+from transfusion_pose.camera_model import matrix_to_quaternion
+from transfusion_pose.rig import load_rig
 
 
 def rig_transforms(path, stamp=None):
-    """-> list of TransformStamped (world -> optical frame) for every camera of the rig file."""
-    try:
-        with open(path) as f:
-            rig = yaml.safe_load(f)
-    except OSError as exc:
-        raise ValueError(f"rig: cannot read {path}: {exc.strerror}")
-    except yaml.YAMLError as exc:
-        raise ValueError(f"rig: {path} is not valid YAML: {exc}")
-    if not isinstance(rig, dict) or not isinstance(rig.get("cameras"), list):
-        raise ValueError(f"rig: {path} has no 'cameras' list")
-    world = rig.get("world_frame", "world")
+    """-> list of TransformStamped (world -> optical frame) for every camera of the rig file,
+    validated by the same loader as everything else (rig.py, the twin of rig.cpp)."""
+    rig = load_rig(path)  # ValueError naming the file, camera and key
     out = []
-    for i, camera in enumerate(rig["cameras"]):
-        name = camera.get("name", f"cameras[{i}]") if isinstance(camera, dict) else f"cameras[{i}]"
-        try:
-            frame = camera["frame_id"]
-            translation = [float(v) for v in camera["pose"]["translation"]]
-            rotation = [float(v) for v in camera["pose"]["rotation"]]
-        except (KeyError, TypeError, ValueError):
-            raise ValueError(f"rig: {path}: camera {name}: needs frame_id and "
-                             f"pose {{translation: [x, y, z], rotation: [qx, qy, qz, qw]}}")
-        norm = math.sqrt(sum(q * q for q in rotation))
-        if len(translation) != 3 or len(rotation) != 4 or not abs(norm - 1.0) < 1e-3:
-            raise ValueError(f"rig: {path}: camera {name}: pose needs 3 translation values and a "
-                             f"unit quaternion (norm {norm:.4f})")
+    for camera in rig.cameras:
+        m = camera.model
         t = TransformStamped()
         t.header.stamp = stamp if stamp is not None else rospy.Time(0)
-        t.header.frame_id = world
-        t.child_frame_id = frame
+        t.header.frame_id = rig.world_frame
+        t.child_frame_id = camera.frame_id
         tr = t.transform.translation
-        tr.x, tr.y, tr.z = translation
+        tr.x, tr.y, tr.z = (float(v) for v in m.C)  # world_T_cam: the centre, R^T
         (t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z,
-         t.transform.rotation.w) = [q / norm for q in rotation]
+         t.transform.rotation.w) = (float(v) for v in matrix_to_quaternion(m.R.T))
         out.append(t)
     return out
 

@@ -11,6 +11,16 @@
 
 namespace transfusion_pose {
 
+// Plausibility bounds of a rig file, the same in rig.py (test/data/rigs/errors.yaml pins both):
+// finite values beyond them are typos or unit errors (mm for m), and fail at load time rather than
+// as a 100 GB allocation or a NaN pose later.
+struct RigLimits {
+  static constexpr int kMaxImageSide = 32768;      // px
+  static constexpr double kMaxFocalPx = 1e6;       // px
+  static constexpr double kMaxDistortion = 1e3;    // |coefficient|
+  static constexpr double kMaxTranslationM = 1e4;  // m from the world origin
+};
+
 // Errors name the file, the camera and the key.
 class RigError : public std::runtime_error {
  public:

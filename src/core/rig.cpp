@@ -98,6 +98,10 @@ CameraIntrinsics parseIntrinsics(const YAML::Node& node, const Context& ctx) {
   in.height = integer(child(node, "", "image_height", ctx), "image_height", ctx);
   if (in.width <= 0) ctx.fail("image_width", "must be positive");
   if (in.height <= 0) ctx.fail("image_height", "must be positive");
+  if (in.width > RigLimits::kMaxImageSide || in.height > RigLimits::kMaxImageSide)
+    ctx.fail("image_width", "implausible image size " + std::to_string(in.width) + "x" +
+                                std::to_string(in.height) + " (at most " +
+                                std::to_string(RigLimits::kMaxImageSide) + " px a side)");
 
   int rows = 0, cols = 0;
   const std::vector<double> K = matrix(node, "camera_matrix", ctx, &rows, &cols);
@@ -109,6 +113,12 @@ CameraIntrinsics parseIntrinsics(const YAML::Node& node, const Context& ctx) {
     for (int c = 0; c < 3; ++c) in.K(r, c) = K[3 * r + c];
   if (!(in.K(0, 0) > 0) || !(in.K(1, 1) > 0))
     ctx.fail("camera_matrix", "focal lengths must be positive");
+  if (in.K(0, 0) > RigLimits::kMaxFocalPx || in.K(1, 1) > RigLimits::kMaxFocalPx) {
+    std::ostringstream what;
+    what << "implausible focal length fx=" << in.K(0, 0) << " fy=" << in.K(1, 1) << " (at most "
+         << RigLimits::kMaxFocalPx << " px)";
+    ctx.fail("camera_matrix", what.str());
+  }
 
   const YAML::Node model = child(node, "", "distortion_model", ctx);
   if (!model.IsScalar()) ctx.fail("distortion_model", "expected a string");
@@ -121,6 +131,13 @@ CameraIntrinsics parseIntrinsics(const YAML::Node& node, const Context& ctx) {
   if (static_cast<int>(in.D.size()) != expected)
     ctx.fail("distortion_coefficients", in.distortion_model + " needs " + std::to_string(expected) +
                                             " coefficients, got " + std::to_string(in.D.size()));
+  for (size_t i = 0; i < in.D.size(); ++i)
+    if (std::abs(in.D[i]) > RigLimits::kMaxDistortion) {
+      std::ostringstream what;
+      what << "implausible distortion coefficient [" << i << "] = " << in.D[i] << " (|d| at most "
+           << RigLimits::kMaxDistortion << ")";
+      ctx.fail("distortion_coefficients", what.str());
+    }
   return in;
 }
 
@@ -139,6 +156,12 @@ Eigen::Isometry3d parsePose(const YAML::Node& camera, const Context& ctx) {
   const std::vector<double> t =
       numbers(child(pose, "pose", "translation", ctx), "pose.translation", ctx);
   if (t.size() != 3) ctx.fail("pose.translation", "expected [x, y, z]");
+  if (std::hypot(t[0], t[1], t[2]) > RigLimits::kMaxTranslationM) {
+    std::ostringstream what;
+    what << "implausible translation [" << t[0] << ", " << t[1] << ", " << t[2] << "] (at most "
+         << RigLimits::kMaxTranslationM << " m from the origin: metres, not mm?)";
+    ctx.fail("pose.translation", what.str());
+  }
   const std::vector<double> q = numbers(child(pose, "pose", "rotation", ctx), "pose.rotation", ctx);
   if (q.size() != 4) ctx.fail("pose.rotation", "expected a quaternion [qx, qy, qz, qw]");
   Eigen::Quaterniond quaternion(q[3], q[0], q[1], q[2]);

@@ -25,6 +25,13 @@ import yaml
 
 from .camera_model import CameraModel, DISTORTION_SIZES
 
+# Plausibility bounds, the same as RigLimits in rig.h (test/data/rigs/errors.yaml pins both):
+# finite values beyond them are typos or unit errors (mm for m).
+MAX_IMAGE_SIDE = 32768       # px
+MAX_FOCAL_PX = 1e6           # px
+MAX_DISTORTION = 1e3         # |coefficient|
+MAX_TRANSLATION_M = 1e4      # m from the world origin
+
 CAMERA_KEYS = ("name", "image_topic", "camera_info_topic", "frame_id", "intrinsics", "pose")
 
 
@@ -124,10 +131,16 @@ def parse_intrinsics(data, where, name="cam"):
     height = _require(data, "image_height", where, int)
     if width <= 0 or height <= 0:
         raise where.error("image_width", f"image size must be positive, got {width}x{height}")
+    if width > MAX_IMAGE_SIDE or height > MAX_IMAGE_SIDE:
+        raise where.error("image_width", f"implausible image size {width}x{height} (at most "
+                                         f"{MAX_IMAGE_SIDE} px a side)")
     K = _matrix(data, "camera_matrix", 3, 3, where)
     fx, fy = K[0, 0], K[1, 1]
     if not (fx > 0 and fy > 0):
         raise where.error("camera_matrix", f"focal lengths must be positive, got fx={fx} fy={fy}")
+    if fx > MAX_FOCAL_PX or fy > MAX_FOCAL_PX:
+        raise where.error("camera_matrix", f"implausible focal length fx={fx:g} fy={fy:g} (at most "
+                                           f"{MAX_FOCAL_PX:g} px)")
     if K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
         raise where.error("camera_matrix", "last row must be [0, 0, 1]")
     model = _require(data, "distortion_model", where, str)
@@ -136,6 +149,11 @@ def parse_intrinsics(data, where, name="cam"):
                           f"must be one of {sorted(DISTORTION_SIZES)}, got {model!r}")
     n = DISTORTION_SIZES[model]
     D = _matrix(data, "distortion_coefficients", 1, n, where).reshape(-1)
+    for i, d in enumerate(D):
+        if abs(d) > MAX_DISTORTION:
+            raise where.error("distortion_coefficients", f"implausible distortion coefficient "
+                                                         f"[{i}] = {d:g} (|d| at most "
+                                                         f"{MAX_DISTORTION:g})")
     return width, height, K, D, model
 
 
@@ -242,13 +260,20 @@ def load_rig(path):
                 ipath = resolve_url(intr, base, name)
             except ValueError as e:
                 raise where.error("intrinsics", str(e)) from None
-            idata = _load_yaml(ipath)
+            try:
+                idata = _load_yaml(ipath)
+            except ValueError as e:
+                raise where.error("intrinsics", str(e)) from None
             iwhere = _Where(f"{ipath} (intrinsics of {path})", name)
             width, height, K, D, model = parse_intrinsics(idata, iwhere, name)
         else:
             width, height, K, D, model = parse_intrinsics(intr, where, name)
         pose = _require(cd, "pose", where, dict)
         t = _finite_list(_require(pose, "translation", where), 3, where, "pose.translation")
+        if np.linalg.norm(t) > MAX_TRANSLATION_M:
+            raise where.error("pose.translation", f"implausible translation {t.tolist()} (at most "
+                                                  f"{MAX_TRANSLATION_M:g} m from the origin: "
+                                                  f"metres, not mm?)")
         q = _finite_list(_require(pose, "rotation", where), 4, where, "pose.rotation")
         qn = np.linalg.norm(q)
         if abs(qn - 1.0) > 1e-3:
@@ -279,6 +304,11 @@ def _check_rig(rig, path):
                                  f"(have {names})")
         if a == b:
             raise ValueError(f"{path}, camera {a!r}, key 'pairs': a camera cannot pair with itself")
+    seen = set()
+    for a, b in rig.pairs:
+        if frozenset((a, b)) in seen:
+            raise ValueError(f"{path}, camera {a!r}, key 'pairs': duplicate pair [{a}, {b}]")
+        seen.add(frozenset((a, b)))
 
 
 # --- saving -----------------------------------------------------------------------------------

@@ -1,10 +1,13 @@
 // Rig loader: the shipped H36M S9 rig reproduces H36M's own projection, a valid fixture with
 // inline and relative-file intrinsics loads, and every malformed fixture is a clear RigError.
 #include <gtest/gtest.h>
+#include <yaml-cpp/yaml.h>
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <set>
 
 #include "transfusion_pose/rig.h"
 
@@ -181,67 +184,41 @@ TEST(Rig, ValidFixtureWithInlineAndFileIntrinsics) {
   EXPECT_EQ(direct.height, 480);
 }
 
-struct Malformed {
-  std::string file;
-  std::vector<std::string> fragments;  // all must appear in the message
-};
-
-class MalformedRig : public ::testing::TestWithParam<Malformed> {};
-
-TEST_P(MalformedRig, IsAClearRigError) {
-  const std::string path = kFixtures + GetParam().file;
-  const std::string message = rigErrorOf([&] { loadRig(path); });
-  EXPECT_NE(message.find(GetParam().file), std::string::npos) << message;  // names the file
-  for (const std::string& fragment : GetParam().fragments)
-    EXPECT_NE(message.find(fragment), std::string::npos) << message << "\n  lacks: " << fragment;
+// Every fixture of test/data/rigs against test/data/rigs/errors.yaml, which test_rig.py reads too:
+// both loaders accept the same files and name the same file, camera and key for the rest.
+TEST(Rig, FixturesAsErrorsYamlSays) {
+  const YAML::Node table = YAML::LoadFile(kFixtures + "errors.yaml");
+  std::set<std::string> listed;
+  for (const auto& valid : table["valid"]) {
+    listed.insert(valid.as<std::string>());
+    setenv("ROS_HOME", (kFixtures + "ros_home").c_str(), 1);
+    setenv("ROS_PACKAGE_PATH", kSource.c_str(), 1);
+    EXPECT_NO_THROW(loadRig(kFixtures + valid.as<std::string>())) << valid.as<std::string>();
+  }
+  for (const auto& entry : table["errors"]) {
+    const std::string file = entry.first.as<std::string>();
+    listed.insert(file);
+    const std::string message = rigErrorOf([&] { loadRig(kFixtures + file); });
+    EXPECT_NE(message.find(file), std::string::npos) << message;
+    const YAML::Node spec = entry.second;
+    if (!spec["camera"].IsNull()) {
+      EXPECT_NE(message.find("'" + spec["camera"].as<std::string>() + "'"), std::string::npos)
+          << message;
+    }
+    if (!spec["key"].IsNull()) {
+      EXPECT_NE(message.find(spec["key"].as<std::string>()), std::string::npos) << message;
+    }
+    for (const auto& word : spec["words"])
+      EXPECT_NE(message.find(word.as<std::string>()), std::string::npos)
+          << message << "\n  lacks: " << word.as<std::string>();
+  }
+  for (const auto& f : std::filesystem::directory_iterator(kFixtures))
+    if (f.path().extension() == ".yaml" && f.path().filename() != "errors.yaml") {
+      EXPECT_TRUE(listed.count(f.path().filename().string())) << f.path() << " not in errors.yaml";
+    }
+  EXPECT_NE(rigErrorOf([&] { loadRig(kFixtures + "no_such_rig.yaml"); }).find("cannot open"),
+            std::string::npos);
 }
-
-INSTANTIATE_TEST_SUITE_P(
-    Fixtures, MalformedRig,
-    ::testing::Values(
-        Malformed{"missing_cameras.yaml", {"'cameras'", "missing"}},
-        Malformed{"missing_world_frame.yaml", {"'world_frame'", "missing"}},
-        Malformed{"missing_pairs.yaml", {"'pairs'", "missing"}},
-        Malformed{"empty_cameras.yaml", {"'cameras'", "non-empty"}},
-        Malformed{"missing_pose.yaml", {"camera 'right'", "'pose'", "missing"}},
-        Malformed{"missing_image_topic.yaml", {"camera 'left'", "'image_topic'", "missing"}},
-        Malformed{"missing_camera_matrix.yaml", {"camera 'left'", "'camera_matrix'", "missing"}},
-        Malformed{"unknown_pair_camera.yaml", {"'pairs[0]'", "unknown camera 'middle'"}},
-        Malformed{"self_pair.yaml", {"'pairs[0]'", "itself"}},
-        Malformed{"duplicate_pair.yaml", {"'pairs[1]'", "duplicate pair"}},
-        Malformed{"bad_pair_shape.yaml", {"'pairs[0]'", "[camera, camera]"}},
-        Malformed{"duplicate_names.yaml", {"'cameras[1].name'", "duplicate camera name 'left'"}},
-        Malformed{"camera_matrix_8_values.yaml",
-                  {"camera 'left'", "'camera_matrix.data'", "8 values for a 3x3"}},
-        Malformed{"camera_matrix_3x4.yaml", {"camera 'left'", "'camera_matrix'", "3x3"}},
-        Malformed{"distortion_count.yaml",
-                  {"camera 'left'", "'distortion_coefficients'", "plumb_bob needs 5", "got 4"}},
-        Malformed{"rational_count.yaml",
-                  {"camera 'left'", "'distortion_coefficients'", "rational_polynomial needs 8"}},
-        Malformed{"unknown_distortion_model.yaml",
-                  {"camera 'left'", "'distortion_model'", "equidistant"}},
-        Malformed{"zero_focal_length.yaml", {"camera 'left'", "'camera_matrix'", "focal"}},
-        Malformed{"nan_focal_length.yaml", {"camera 'left'", "'camera_matrix.data[4]'", "finite"}},
-        Malformed{"nonfinite_translation.yaml",
-                  {"camera 'left'", "'pose.translation[1]'", "finite"}},
-        Malformed{"nonfinite_rotation.yaml", {"camera 'left'", "'pose.rotation[1]'", "finite"}},
-        Malformed{"non_unit_quaternion.yaml",
-                  {"camera 'left'", "'pose.rotation'", "unit quaternion", "norm 2"}},
-        Malformed{"translation_length.yaml", {"camera 'left'", "'pose.translation'", "[x, y, z]"}},
-        Malformed{"width_not_a_number.yaml", {"camera 'left'", "'image_width'", "integer"}},
-        Malformed{"missing_intrinsics_file.yaml",
-                  {"camera 'right'", "does_not_exist.yaml", "cannot open"}},
-        Malformed{"bad_intrinsics_file.yaml",
-                  {"camera 'right'", "no_distortion_model.yaml", "'distortion_model'", "missing"}},
-        Malformed{"not_a_map.yaml", {"<root>", "mapping"}},
-        Malformed{"syntax_error.yaml", {"not valid YAML", "line"}},
-        Malformed{"no_such_rig.yaml", {"cannot open"}}),
-    [](const ::testing::TestParamInfo<Malformed>& info) {
-      std::string name = info.param.file.substr(0, info.param.file.find('.'));
-      for (char& c : name)
-        if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
-      return name;
-    });
 
 TEST(Rig, CalibrationFileErrorsNameTheFile) {
   const std::string message =

@@ -159,3 +159,30 @@ def test_calibration_urls_resolve_like_camera_info_manager(monkeypatch):
     monkeypatch.setenv("ROS_PACKAGE_PATH", "/nonexistent")
     with pytest.raises(ValueError, match=r"right.*intrinsics.*package 'transfusion_pose' not found"):
         load_rig(os.path.join(FIXTURES, "calibration_urls.yaml"))
+
+
+def test_rig_fixtures_as_errors_yaml_says(monkeypatch):
+    """Every fixture of test/data/rigs against errors.yaml, which test_rig.cpp reads too."""
+    with open(os.path.join(FIXTURES, "errors.yaml")) as f:
+        table = yaml.safe_load(f)
+    monkeypatch.setenv("ROS_HOME", os.path.join(FIXTURES, "ros_home"))
+    monkeypatch.setenv("ROS_PACKAGE_PATH", SOURCE)
+    for name in table["valid"]:
+        load_rig(os.path.join(FIXTURES, name))
+    failures = []
+    for name, spec in table["errors"].items():
+        try:
+            load_rig(os.path.join(FIXTURES, name))
+            failures.append(f"{name}: loaded")
+            continue
+        except ValueError as e:
+            message = str(e)
+        wanted = [name] + [f"'{spec['camera']}'"] * (spec["camera"] is not None) + \
+            [spec["key"]] * (spec["key"] is not None) + list(spec["words"])
+        missing = [w for w in wanted if w not in message]
+        if missing:
+            failures.append(f"{name}: {message!r} lacks {missing}")
+    assert not failures, "\n".join(failures)
+    listed = set(table["valid"]) | set(table["errors"])
+    on_disk = {f for f in os.listdir(FIXTURES) if f.endswith(".yaml") and f != "errors.yaml"}
+    assert on_disk == listed

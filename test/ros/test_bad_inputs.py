@@ -71,10 +71,12 @@ class BadInputs(unittest.TestCase):
         for cam in self.rec.cameras:
             t = self.rec.tf_buffer.lookup_transform(self.rec.world_frame, cam["frame_id"],
                                                     rospy.Time(0), rospy.Duration(2.0))
+            r = t.transform.rotation
+            q_got, q_want = [r.x, r.y, r.z, r.w], list(cam["pose"]["rotation"])
+            sign = 1.0 if sum(a * b for a, b in zip(q_got, q_want)) >= 0 else -1.0  # q ~ -q
             got = [t.transform.translation.x, t.transform.translation.y,
-                   t.transform.translation.z, t.transform.rotation.x, t.transform.rotation.y,
-                   t.transform.rotation.z, t.transform.rotation.w]
-            want = list(cam["pose"]["translation"]) + list(cam["pose"]["rotation"])
+                   t.transform.translation.z] + [sign * q for q in q_got]
+            want = list(cam["pose"]["translation"]) + q_want
             for g, w in zip(got, want):
                 self.assertAlmostEqual(g, w, places=6, msg=cam["name"])
 
