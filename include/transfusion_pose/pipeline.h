@@ -35,7 +35,11 @@ struct ViewOutput {
   Crop crop;
   std::vector<Joint2D> joints;  // kNumJoints, original (distorted) image pixels
   std::vector<float> heatmaps;  // channels x hm x hm, only with PairFusionOptions::keep_heatmaps
+  size_t non_finite = 0;        // NaN/inf heatmap values (a broken model or input): joints invalid
 };
+
+// Number of NaN/inf values (they would decode to no joint at all, silently).
+size_t countNonFinite(const std::vector<float>& values);
 
 struct PairFusionOptions {
   bool subpixel = false;       // quadratic peak refinement (off in the official decoding)

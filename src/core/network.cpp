@@ -15,11 +15,15 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "transfusion_pose/skeleton.h"
+
 namespace transfusion_pose {
 namespace {
 
 constexpr int kSupportedFormatVersion = 1;
 constexpr const char* kMetadataFile = "metadata.json";
+constexpr int kMaxImageSize = 1024;  // px: the paper's models are 256, ours 128
+constexpr int kMaxChannels = 256;
 
 double msSince(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
@@ -141,6 +145,16 @@ NetworkMetadata parseNetworkMetadata(const std::string& json, const std::string&
                       std::to_string(m.image_size));
   }
   if (m.channels <= 0) metadataError(source, "channels", "must be positive");
+  // Before anything is allocated from them: a corrupt size must not become a 100 GB buffer.
+  if (m.image_size > kMaxImageSize) {
+    metadataError(source, "image_size",
+                  std::to_string(m.image_size) + " is beyond the " + std::to_string(kMaxImageSize) +
+                      " px this runner accepts");
+  }
+  if (m.channels > kMaxChannels) {
+    metadataError(source, "channels",
+                  std::to_string(m.channels) + " is beyond " + std::to_string(kMaxChannels));
+  }
 
   const auto& mapping = requireKey(root, "union_to_h36m", source);
   if (!mapping.is_array() || mapping.empty())
@@ -163,6 +177,17 @@ NetworkMetadata parseNetworkMetadata(const std::string& json, const std::string&
                   "has " + std::to_string(m.joint_names.size()) + " names for " +
                       std::to_string(m.union_to_h36m.size()) + " union_to_h36m entries");
   }
+  // The outputs are the H36M skeleton: the same joints in the same order.
+  if (m.union_to_h36m.size() != static_cast<size_t>(kNumJoints)) {
+    metadataError(source, "union_to_h36m",
+                  "maps " + std::to_string(m.union_to_h36m.size()) + " joints, the skeleton has " +
+                      std::to_string(kNumJoints));
+  }
+  for (int j = 0; j < kNumJoints; ++j)
+    if (m.joint_names[j] != jointNames()[j])
+      metadataError(source, "joint_names",
+                    "joint " + std::to_string(j) + " is '" + m.joint_names[j] +
+                        "', the skeleton's is '" + jointNames()[j] + "'");
   m.color_order = requireString(root, "color_order", source);
   if (m.color_order != "BGR") {
     metadataError(source, "color_order", "only BGR models are supported, got " + m.color_order);

@@ -1,6 +1,7 @@
 #include "transfusion_pose/pipeline.h"
 
 #include <chrono>
+#include <cmath>
 #include <stdexcept>
 
 #include "transfusion_pose/gpe.h"
@@ -79,10 +80,17 @@ std::array<ViewOutput, 2> PairFusion::run(const ViewInput& a, const ViewInput& b
     out[v].joints = decodeHeatmaps(heatmaps_[v].data(), meta.channels, hm, hm, views[v]->crop,
                                    meta.union_to_h36m, options_.subpixel);
     if (options_.keep_heatmaps) out[v].heatmaps = heatmaps_[v];
+    out[v].non_finite = countNonFinite(heatmaps_[v]);
   }
   times_.decode_ms = msSince(t);
   times_.total_ms = msSince(start);
   return out;
+}
+
+size_t countNonFinite(const std::vector<float>& values) {
+  size_t n = 0;
+  for (float v : values) n += std::isfinite(v) ? 0 : 1;
+  return n;
 }
 
 Skeleton3DEstimate triangulateViews(const std::vector<View2D>& views,

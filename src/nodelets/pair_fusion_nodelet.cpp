@@ -334,6 +334,13 @@ void PairFusionNodelet::process(PairInput& pair, const PairSet& set) {
   options.keep_heatmaps = want_heatmaps;  // lazy: copy heatmaps only when someone looks
   fusion_->setOptions(options);
   const std::array<ViewOutput, 2> out = fusion_->run(inputs[0], inputs[1]);
+  const size_t non_finite = out[0].non_finite + out[1].non_finite;
+  if (non_finite > 0) {
+    pair.non_finite += non_finite;
+    if (throttle_.due("non-finite " + pair.name))
+      NODELET_WARN("pair %s: %zu NaN/inf heatmap values from %s (joints there are invalid)",
+                   pair.name.c_str(), non_finite, params_.model_path.c_str());
+  }
   for (int v = 0; v < views; ++v) {
     const Image& msg = *set.image[v];
     Keypoints2D keypoints = toKeypoints(out[v].joints, out[v].crop, pair.camera[v].name,

@@ -101,21 +101,44 @@ void PairInput::diagnose(diagnostic_updater::DiagnosticStatusWrapper& status,
                          const PairScheduler<PairSet>::Counters& scheduled, uint64_t missing_tf_a,
                          uint64_t missing_tf_b, uint64_t scheduler_restarts) {
   using diagnostic_msgs::DiagnosticStatus;
-  const uint64_t missing_tf = missing_tf_a + missing_tf_b;
+  const Totals now{
+      ros::WallTime::now(), received[0] + received[2], synced, processed, failed, non_finite};
+  health_.push_back(now);
+  while (health_.size() > 2 && (now.at - health_[1].at).toSec() >= kHealthWindow)
+    health_.pop_front();
+  const Totals& then = health_.front();
+  const uint64_t images = now.images - then.images, sets = now.synced - then.synced,
+                 done = now.processed - then.processed, failures = now.failed - then.failed,
+                 bad_values = now.non_finite - then.non_finite;
+  const bool window_full = (now.at - then.at).toSec() >= kHealthWindow - 1.5;
+  const std::string window = std::to_string(static_cast<int>(kHealthWindow)) + " s";
   if (stand_in && !active)
     status.summary(DiagnosticStatus::OK, "idle (stand-in, the rig pair is whole)");
-  else if (failed > 0 && processed == 0)
-    status.summary(DiagnosticStatus::ERROR, "every synchronised set failed");
-  else if (not_synchronising_)
+  else if (failures > 0 && done == 0)
+    status.summary(DiagnosticStatus::ERROR, "every set failed in the last " + window);
+  else if (window_full && sets > 0 && done + failures == 0)
+    status.summary(DiagnosticStatus::ERROR,
+                   "stalled: sets arrive, none processed in the last " + window);
+  else if (bad_values > 0)
+    status.summary(DiagnosticStatus::WARN, "the network gave NaN/inf heatmaps");
+  else if (failures > 0)
+    status.summary(DiagnosticStatus::WARN, std::to_string(failures) + " of " +
+                                               std::to_string(failures + done) +
+                                               " sets failed in the last " + window);
+  else if (not_synchronising_ || (window_full && images > 0 && sets == 0))
     status.summary(DiagnosticStatus::WARN, "inputs not synchronising");
-  else if (missing_tf > 0)
+  else if (missing_tf_a + missing_tf_b > 0)
     status.summary(DiagnosticStatus::WARN, "missing TF: using rig file poses");
   else if (synced == 0)
     status.summary(DiagnosticStatus::WARN, "no synchronised input yet");
+  else if (window_full && images == 0)
+    status.summary(DiagnosticStatus::WARN, "no input in the last " + window);
   else if (stand_in)
     status.summary(DiagnosticStatus::WARN, "stand-in for the silent partner of " + camera[0].name);
   else
     status.summary(DiagnosticStatus::OK, "running");
+  status.add("processed (last " + window + ")", done);
+  status.add("failed (last " + window + ")", failures);
   for (int v = 0; v < 2; ++v) {
     status.add("images received " + camera[v].name, static_cast<uint64_t>(received[2 * v]));
     status.add("camera_info received " + camera[v].name,
@@ -125,6 +148,7 @@ void PairInput::diagnose(diagnostic_updater::DiagnosticStatusWrapper& status,
   status.add("processed", static_cast<uint64_t>(processed));
   status.add("dropped", scheduled.dropped);
   status.add("failed", static_cast<uint64_t>(failed));
+  status.add("non-finite heatmap values", static_cast<uint64_t>(non_finite));
   status.add("images not decoded", image_sub_[0].decodeFailures() + image_sub_[1].decodeFailures());
   status.add("scheduler restarts (time jumps)", scheduler_restarts);
   status.add("missing TF " + camera[0].name, missing_tf_a);

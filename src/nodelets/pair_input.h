@@ -23,6 +23,7 @@
 #include <sensor_msgs/Image.h>
 
 #include <atomic>
+#include <deque>
 #include <functional>
 #include <memory>
 #include <mutex>
@@ -74,7 +75,7 @@ class PairInput {
 
   // Counters (any thread).
   std::atomic<uint64_t> received[kInputs] = {{0}, {0}, {0}, {0}};
-  std::atomic<uint64_t> synced{0}, processed{0}, failed{0};
+  std::atomic<uint64_t> synced{0}, processed{0}, failed{0}, non_finite{0};
 
   // Statistics (the worker writes, diagnostics read), guarded by stats_mutex.
   std::mutex stats_mutex;
@@ -97,6 +98,14 @@ class PairInput {
   std::unique_ptr<message_filters::Synchronizer<ApproxPolicy>> approx_sync_;
   uint64_t window_received_[kInputs] = {0, 0, 0, 0}, window_synced_ = 0;  // sync check only
   bool not_synchronising_ = false;
+  // Health over the last kHealthWindow s, not since start: cumulative counters would report an
+  // old failure forever, or hide a new one behind old successes.
+  static constexpr double kHealthWindow = 10.0;
+  struct Totals {
+    ros::WallTime at;
+    uint64_t images = 0, synced = 0, processed = 0, failed = 0, non_finite = 0;
+  };
+  std::deque<Totals> health_;  // diagnose() only
 };
 
 }  // namespace transfusion_pose

@@ -254,6 +254,13 @@ TEST(NetworkMetadata, ErrorsNameSourceAndKey) {
       {R"("gpe_frame": "world")", R"("gpe_frame": "camera")", "gpe_frame"},
       {R"("fusion": true,)", "", "fusion"},
       {R"("std": [0.229,0.224,0.225])", R"("std": [0.229,0.224])", "std"},
+      // Sizes are checked before anything is allocated from them.
+      {R"("image_size": 64)", R"("image_size": 65536)", "image_size"},
+      {R"("channels": 20)", R"("channels": 100000)", "channels"},
+      // The skeleton's joints, in its order.
+      {R"("union_to_h36m": [0,1,2,3,4,5,6,7,9,11,12,14,15,16,17,18,19])",
+       R"("union_to_h36m": [0,1,2,3,4])", "union_to_h36m"},
+      {R"(["root","rhip")", R"(["root","lhip")", "joint_names"},
   };
   for (const Case& c : cases) {
     std::string json = validMetadataJson();

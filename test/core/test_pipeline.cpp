@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <limits>
 #include <memory>
 #include <opencv2/imgproc.hpp>
 #include <string>
@@ -542,4 +543,10 @@ TEST(CropPolicy, LocaliserTurnAndAnswer) {
   policy.setRoi("cam2", cv::Rect2d(40, 20, 30, 60), 10.7);
   EXPECT_FALSE(policy.localiserDue({"cam1", "cam2"}, 10.8, never, 0.5));  // ROIs serve
   EXPECT_TRUE(policy.localiserDue({"cam1", "cam3"}, 10.8, never, 0.5));
+}
+
+TEST(PairFusion, CountsNonFiniteHeatmapValues) {
+  const float inf = std::numeric_limits<float>::infinity();
+  EXPECT_EQ(tp::countNonFinite({1.f, std::nanf(""), inf, -inf, 0.f}), 3u);
+  EXPECT_EQ(tp::countNonFinite({}), 0u);
 }
