@@ -29,6 +29,8 @@
   <arg name="camera_timeout" default="1.0" doc="a camera silent this long is not waited for, s"/>
   <arg name="view_rule" default="weighted" doc="triangulation view rule: weighted or official"/>
   <arg name="intrinsics" default="camera_info" doc="intrinsics source of triangulation: camera_info or rig"/>
+  <arg name="filter" default=" " doc="temporal filter of the skeleton, true/false (empty: the nodelet's default, on)"/>
+  <arg name="filter_max_prediction" default=" " doc="s, predict a lost joint this long (empty: the nodelet's default)"/>
   <arg name="precision" default="fp32"
        doc="network precision: fp32 (exact), bf16 (AMX/AVX512-BF16 CPUs), auto"/>
   <arg name="pairs" default=" "
@@ -69,6 +71,10 @@
     <param name="camera_timeout" value="$(arg camera_timeout)"/>
     <param name="view_rule" value="$(arg view_rule)"/>
     <param name="intrinsics" value="$(arg intrinsics)"/>
+    <!-- Temporal filter: set only when given, so the nodelet's defaults (joint_filter.h) hold. -->
+    <param if="$(eval arg('filter').strip() != '')" name="filter" value="$(eval arg('filter').strip())"/>
+    <param if="$(eval arg('filter_max_prediction').strip() != '')" name="filter_max_prediction"
+           value="$(eval arg('filter_max_prediction').strip())"/>
   </node>
 
   <node if="$(arg publish_rig_tf)" pkg="transfusion_pose" type="rig_tf_publisher.py"

@@ -14,3 +14,11 @@ uint8[] num_views
 float32[] reprojection_error
 # Root (pelvis, hip midpoint) position, metres.
 geometry_msgs/Point root
+# Per-joint status (with the temporal filter, ~filter): MEASURED positions are filtered
+# triangulations of this instant, PREDICTED ones bridge a short gap (joint not triangulated or
+# rejected as an outlier, for up to ~filter_max_prediction s), MISSING joints have no position.
+# Without the filter: MEASURED when triangulated, else MISSING.
+uint8 MISSING=0
+uint8 MEASURED=1
+uint8 PREDICTED=2
+uint8[] status

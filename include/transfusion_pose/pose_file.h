@@ -1,6 +1,7 @@
 // The JSON pose file offline_pipeline writes and the synthetic engine's ground truth uses:
 // {"world_frame", "joint_names" (H36M 17), "frames": [{"id", "joints_3d" (metres), "confidence",
-//  "num_views", "views": {"<camera>": {"joints_2d", "confidence", "visible", "crop": [x,y,w,h]}}}]}
+//  "num_views", "reprojection_error", "status",
+//  "views": {"<camera>": {"joints_2d", "confidence", "visible", "crop": [x,y,w,h]}}}]}
 // Optional keys may be absent (the ground truth has no confidences, predictions no "visible").
 #pragma once
 
@@ -25,6 +26,8 @@ struct FrameRecord {
   std::vector<Eigen::Vector3d> joints_3d;  // metres; NaN for null entries
   std::vector<float> confidence;           // may be empty
   std::vector<int> num_views;              // may be empty; 0 = joint not triangulated
+  std::vector<float> reprojection_error;   // may be empty; px, mean over the views used
+  std::vector<int> status;                 // may be empty; JointStatus (joint_filter.h) values
   std::map<std::string, ViewRecord> views;
 };
 

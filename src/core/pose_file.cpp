@@ -85,6 +85,11 @@ PoseFile parsePoseFile(const std::string& json_text, const std::string& source) 
       record.confidence = floats(frame["confidence"], source, where + " confidence");
     if (frame.contains("num_views"))
       for (const json& n : frame["num_views"]) record.num_views.push_back(n.get<int>());
+    if (frame.contains("reprojection_error"))
+      record.reprojection_error =
+          floats(frame["reprojection_error"], source, where + " reprojection_error");
+    if (frame.contains("status"))
+      for (const json& n : frame["status"]) record.status.push_back(n.get<int>());
     if (frame.contains("views")) {
       if (!frame["views"].is_object()) fail(source, where + " views", "expected an object");
       for (const auto& item : frame["views"].items()) {
@@ -133,6 +138,8 @@ std::string formatPoseFile(const PoseFile& file) {
     frame["joints_3d"] = joints;
     if (!record.confidence.empty()) frame["confidence"] = record.confidence;
     if (!record.num_views.empty()) frame["num_views"] = record.num_views;
+    if (!record.reprojection_error.empty()) frame["reprojection_error"] = record.reprojection_error;
+    if (!record.status.empty()) frame["status"] = record.status;
     json views = json::object();
     for (const auto& item : record.views) {
       const ViewRecord& v = item.second;

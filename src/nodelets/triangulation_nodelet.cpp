@@ -2,7 +2,7 @@
 // as soon as all live cameras reported (or after ~max_wait with whatever >= ~min_views came), and
 // publishes Skeleton3D (also the crop feedback of the pair nodelet), rviz markers and REP-155 TF
 // frames. A dead or late camera never stalls the output; stamps going backwards (bag loop) reset
-// it.
+// it. With ~filter the skeleton goes through the core's JointFilter (smoothing, gap prediction).
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <geometry_msgs/TransformStamped.h>
 #include <nodelet/nodelet.h>
@@ -26,6 +26,7 @@
 #include "running_stats.h"
 #include "transfusion_pose/Keypoints2D.h"
 #include "transfusion_pose/Skeleton3D.h"
+#include "transfusion_pose/joint_filter.h"
 #include "transfusion_pose/pipeline.h"
 #include "transfusion_pose/rig.h"
 #include "transfusion_pose/skeleton.h"
@@ -74,7 +75,7 @@ class TriangulationNodelet : public nodelet::Nodelet {
   void publish(const Group& group);
   CameraIntrinsics intrinsicsOf(Camera& camera);
   Eigen::Isometry3d worldTcam(Camera& camera, const std::string& frame, const ros::Time& stamp);
-  visualization_msgs::MarkerArray markers(const Skeleton3DEstimate& skeleton,
+  visualization_msgs::MarkerArray markers(const FilteredSkeleton& filtered,
                                           const std_msgs::Header& header);
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& status);
 
@@ -84,6 +85,7 @@ class TriangulationNodelet : public nodelet::Nodelet {
   double backwards_tolerance_ = 1.0, marker_lifetime_ = 0.25;
   bool use_tf_ = true, publish_tf_ = true;
   TriangulationOptions options_;
+  JointFilterOptions filter_options_;
 
   Rig rig_;
   std::vector<std::unique_ptr<Camera>> cameras_;
@@ -103,6 +105,8 @@ class TriangulationNodelet : public nodelet::Nodelet {
   uint64_t published_complete_ = 0, published_partial_ = 0, dropped_few_views_ = 0, late_ = 0;
   uint64_t resets_ = 0, valid_skeletons_ = 0;
   RunningStats latency_ms_, views_used_;
+  std::unique_ptr<JointFilter> filter_;
+  uint64_t predicted_joints_ = 0, filter_resets_ = 0;
 };
 
 bool TriangulationNodelet::readParameters() {
@@ -132,6 +136,17 @@ bool TriangulationNodelet::readParameters() {
     options_.rule = TriangulationOptions::ViewRule::kOfficial;
   } else {
     NODELET_FATAL("~view_rule: expected 'weighted' or 'official', got '%s'", rule.c_str());
+    return false;
+  }
+  pnh.param("filter", filter_options_.enabled, filter_options_.enabled);
+  for (const JointFilterParameter& p : jointFilterParameters(filter_options_)) {
+    const std::string name = std::string("filter_") + p.name;
+    if (p.real != nullptr) pnh.param(name, *p.real, *p.real);
+    if (p.integer != nullptr) pnh.param(name, *p.integer, *p.integer);
+  }
+  const std::string filter_problem = jointFilterOptionsProblem(filter_options_);
+  if (!filter_problem.empty()) {
+    NODELET_FATAL("~filter_%s", filter_problem.c_str());  // the problem starts with the name
     return false;
   }
   if (body_id_.size() != 5)
@@ -168,6 +183,7 @@ void TriangulationNodelet::onInit() {
   ros::NodeHandle& nh = getNodeHandle();
   ros::NodeHandle& pnh = getPrivateNodeHandle();
   if (!readParameters()) return;
+  filter_ = std::make_unique<JointFilter>(filter_options_);
   try {
     rig_ = loadRig(rig_path_);
   } catch (const std::exception& e) {
@@ -227,8 +243,9 @@ void TriangulationNodelet::onInit() {
       [this](const ros::WallTimerEvent&) { guarded("timer", [this] { onTimer(); }); });
   diagnostics_timer_ = nh.createWallTimer(
       ros::WallDuration(1.0), [this](const ros::WallTimerEvent&) { updater_->force_update(); });
-  NODELET_INFO("triangulating %zu cameras of %s in frame %s, body id %s", cameras_.size(),
-               rig_path_.c_str(), world_frame_.c_str(), body_id_.c_str());
+  NODELET_INFO("triangulating %zu cameras of %s in frame %s, body id %s, temporal filter %s",
+               cameras_.size(), rig_path_.c_str(), world_frame_.c_str(), body_id_.c_str(),
+               filter_options_.enabled ? "on" : "off");
 }
 
 void TriangulationNodelet::reset(const std::string& why) {
@@ -238,6 +255,7 @@ void TriangulationNodelet::reset(const std::string& why) {
   last_published_ = ros::Time();
   delete_all_ = true;
   ++resets_;
+  filter_->reset();
   latency_ms_.reset();  // statistics of the new timeline only (a bag loop, a clock jump)
   views_used_.reset();
 }
@@ -402,13 +420,20 @@ void TriangulationNodelet::publish(const Group& group) {
     ++dropped_few_views_;
     return;
   }
-  const Skeleton3DEstimate skeleton = triangulateViews(views, options_);
+  const FilteredSkeleton filtered =
+      filter_->update(group.stamp.toSec(), triangulateViews(views, options_));
+  const Skeleton3DEstimate& skeleton = filtered.skeleton;
+  if (filtered.reset) ++filter_resets_;
 
   std_msgs::Header header;
   header.stamp = group.stamp;
   header.frame_id = world_frame_;
   Skeleton3D msg = toSkeletonMsg(skeleton, body_id_);
   msg.header = header;
+  for (const JointStatus status : filtered.status) {
+    msg.status.push_back(static_cast<uint8_t>(status));
+    if (status == JointStatus::kPredicted) ++predicted_joints_;
+  }
   skeleton_pub_.publish(msg);
   if (static_cast<size_t>(group.count) == cameras_.size())
     ++published_complete_;
@@ -416,7 +441,7 @@ void TriangulationNodelet::publish(const Group& group) {
     ++published_partial_;
   views_used_.add(static_cast<double>(views.size()));
   latency_ms_.add((ros::Time::now().toSec() - group.stamp.toSec()) * 1e3);
-  markers_pub_.publish(markers(skeleton, header));
+  markers_pub_.publish(markers(filtered, header));
   if (!skeleton.valid) return;
   ++valid_skeletons_;
   if (!publish_tf_) return;
@@ -441,8 +466,13 @@ void TriangulationNodelet::publish(const Group& group) {
   tf_broadcaster_->sendTransform(transforms);
 }
 
-visualization_msgs::MarkerArray TriangulationNodelet::markers(const Skeleton3DEstimate& skeleton,
+visualization_msgs::MarkerArray TriangulationNodelet::markers(const FilteredSkeleton& filtered,
                                                               const std_msgs::Header& header) {
+  const Skeleton3DEstimate& skeleton = filtered.skeleton;
+  // Predicted joints (a gap bridged by the filter) are drawn faint, and so are their limbs.
+  auto alpha = [&filtered](int joint) {
+    return filtered.status[joint] == JointStatus::kPredicted ? 0.3f : 1.0f;
+  };
   visualization_msgs::MarkerArray array;
   if (delete_all_) {
     visualization_msgs::Marker clear;
@@ -473,6 +503,7 @@ visualization_msgs::MarkerArray TriangulationNodelet::markers(const Skeleton3DEs
     sphere.pose.orientation.w = 1.0;
     sphere.scale.x = sphere.scale.y = sphere.scale.z = 0.06;
     sphere.color = colour(j);
+    sphere.color.a = alpha(j);
     sphere.lifetime = ros::Duration(marker_lifetime_);
     array.markers.push_back(sphere);
   }
@@ -491,6 +522,10 @@ visualization_msgs::MarkerArray TriangulationNodelet::markers(const Skeleton3DEs
     if (!skeleton.joints[limb.first].valid || !skeleton.joints[limb.second].valid) continue;
     lines.points.push_back(toPoint(skeleton.joints[limb.first].position));
     lines.points.push_back(toPoint(skeleton.joints[limb.second].position));
+    std_msgs::ColorRGBA c = lines.color;
+    c.a = std::min(alpha(limb.first), alpha(limb.second));
+    lines.colors.push_back(c);  // per vertex: both ends of the limb alike
+    lines.colors.push_back(c);
   }
   if (!lines.points.empty()) array.markers.push_back(lines);
   return array;
@@ -529,6 +564,10 @@ void TriangulationNodelet::diagnose(diagnostic_updater::DiagnosticStatusWrapper&
   status.add("views per skeleton (mean)", views_used_.mean());
   status.add("latency ms stamp to skeleton (mean)", latency_ms_.mean());
   status.add("latency ms stamp to skeleton (max)", latency_ms_.max());
+  status.add("temporal filter", filter_options_.enabled ? "on" : "off");
+  status.add("filter: predicted joints", predicted_joints_);
+  status.add("filter: outliers rejected", filter_->rejections());
+  status.add("filter: resets (time jumps)", filter_resets_);
 }
 
 }  // namespace transfusion_pose

@@ -23,6 +23,7 @@
 
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/evaluation.h"
+#include "transfusion_pose/joint_filter.h"
 #include "transfusion_pose/network.h"
 #include "transfusion_pose/person_localiser.h"
 #include "transfusion_pose/pipeline.h"
@@ -39,7 +40,8 @@ const char* kUsage =
     "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
     "                        [--subpixel] [--view-rule weighted|official] [--limit N]\n"
     "                        [--precision fp32|bf16|auto] [--localiser L.pt]\n"
-    "                        [--localiser-every N]\n"
+    "                        [--localiser-every N] [--filter | --no-filter]\n"
+    "                        [--filter-<option> V ...] [--rate HZ] [--unfiltered-out RAW.json]\n"
     "\n"
     "Runs pair fusion + triangulation on DIR/<camera name>/<frame id>.{png,jpg} for every camera\n"
     "of the rig and writes OUT.json (world_frame, joint_names, frames[id, joints_3d (m),\n"
@@ -64,7 +66,17 @@ const char* kUsage =
     "                 emulated and slow elsewhere), auto (bf16 where the CPU has it)\n"
     "  --subpixel     quadratic heatmap peak refinement (off in the official decoding)\n"
     "  --view-rule R  triangulation view rule (default weighted)\n"
-    "  --limit N      process at most N frames\n";
+    "  --limit N      process at most N frames\n"
+    "  --filter       temporal filter of the skeletons (core JointFilter, as the triangulation\n"
+    "                 nodelet's ~filter): for sequences only, so off by default here (datasets\n"
+    "                 of independent poses, evaluate.py); --no-filter: off\n"
+    "  --filter-<option> V  a JointFilterOptions value (defaults in joint_filter.h):\n"
+    "                 measurement-noise, reprojection-scale, process-noise, initial-velocity,\n"
+    "                 gate, max-rejections, max-prediction, max-time-jump, bone-stiffness,\n"
+    "                 bone-window, bone-min-samples\n"
+    "  --rate HZ      frame rate of the sequence for the filter's clock (default 10): frame k\n"
+    "                 of the sorted ids is at k / HZ s\n"
+    "  --unfiltered-out RAW.json  also write the unfiltered skeletons of the same run\n";
 
 struct Args {
   std::string rig, frames, model, out, gt, crop = "feedback", view_rule = "weighted";
@@ -74,6 +86,9 @@ struct Args {
   int threads = 2;
   int limit = -1;
   bool subpixel = false;
+  tp::JointFilterOptions filter;
+  double rate = 10.0;
+  std::string unfiltered_out;
 };
 
 [[noreturn]] void usageError(const std::string& message) {
@@ -92,8 +107,34 @@ int parseInt(const std::string& flag, const std::string& value) {
   }
 }
 
+double parseDouble(const std::string& flag, const std::string& value) {
+  try {
+    size_t used = 0;
+    const double v = std::stod(value, &used);
+    if (used != value.size()) throw std::invalid_argument(value);
+    return v;
+  } catch (const std::exception&) {
+    usageError(flag + ": expected a number, got '" + value + "'");
+  }
+}
+
+// --filter-<option with dashes> V for every numeric JointFilterOptions field.
+bool parseFilterFlag(const std::string& flag, const std::string& value,
+                     tp::JointFilterOptions& options) {
+  for (const tp::JointFilterParameter& p : tp::jointFilterParameters(options)) {
+    std::string name = p.name;
+    std::replace(name.begin(), name.end(), '_', '-');
+    if (flag != "--filter-" + name) continue;
+    if (p.real != nullptr) *p.real = parseDouble(flag, value);
+    if (p.integer != nullptr) *p.integer = parseInt(flag, value);
+    return true;
+  }
+  return false;
+}
+
 Args parseArgs(int argc, char** argv) {
   Args args;
+  args.filter.enabled = false;  // see --filter in the usage
   for (int i = 1; i < argc; ++i) {
     const std::string flag = argv[i];
     if (flag == "-h" || flag == "--help") {
@@ -102,6 +143,10 @@ Args parseArgs(int argc, char** argv) {
     }
     if (flag == "--subpixel") {
       args.subpixel = true;
+      continue;
+    }
+    if (flag == "--filter" || flag == "--no-filter") {
+      args.filter.enabled = flag == "--filter";
       continue;
     }
     if (i + 1 >= argc) usageError(flag + ": missing value");
@@ -130,7 +175,11 @@ Args parseArgs(int argc, char** argv) {
       args.localiser = value;
     else if (flag == "--localiser-every")
       args.localiser_every = parseInt(flag, value);
-    else
+    else if (flag == "--rate")
+      args.rate = parseDouble(flag, value);
+    else if (flag == "--unfiltered-out")
+      args.unfiltered_out = value;
+    else if (!parseFilterFlag(flag, value, args.filter))
       usageError("unknown argument '" + flag + "'");
   }
   if (args.rig.empty()) usageError("--rig is required");
@@ -146,6 +195,14 @@ Args parseArgs(int argc, char** argv) {
   if (args.localiser_every < 0) usageError("--localiser-every: must be >= 0");
   if (!args.localiser.empty() && args.crop != "feedback")
     usageError("--localiser: only with --crop feedback");
+  if (!(args.rate > 0)) usageError("--rate: must be > 0");
+  const std::string filter_problem = tp::jointFilterOptionsProblem(args.filter);
+  if (!filter_problem.empty()) {  // "<field>: ..." -> "--filter-<field with dashes>: ..."
+    const size_t colon = filter_problem.find(':');
+    std::string name = filter_problem.substr(0, colon);
+    std::replace(name.begin(), name.end(), '_', '-');
+    usageError("--filter-" + name + filter_problem.substr(colon));
+  }
   try {
     tp::parsePrecision(args.precision);
   } catch (const std::exception& e) {
@@ -185,6 +242,22 @@ bool frameIdLess(const std::string& a, const std::string& b) {
   if (na && nb) return a.size() != b.size() ? a.size() < b.size() : a < b;
   if (na != nb) return na;
   return a < b;
+}
+
+tp::FrameRecord skeletonRecord(const std::string& id, const tp::FilteredSkeleton& filtered) {
+  tp::FrameRecord record;
+  record.id = id;
+  for (size_t j = 0; j < filtered.skeleton.joints.size(); ++j) {
+    const tp::TriangulatedJoint& joint = filtered.skeleton.joints[j];
+    record.joints_3d.push_back(joint.valid ? joint.position
+                                           : Eigen::Vector3d::Constant(std::nan("")));
+    record.confidence.push_back(joint.valid ? joint.confidence : 0.f);
+    record.num_views.push_back(joint.valid ? joint.num_views : 0);
+    record.reprojection_error.push_back(joint.valid ? static_cast<float>(joint.reprojection_error)
+                                                    : 0.f);
+    record.status.push_back(static_cast<int>(filtered.status[j]));
+  }
+  return record;
 }
 
 }  // namespace
@@ -254,6 +327,13 @@ int main(int argc, char** argv) {
     tp::PoseFile out;
     out.world_frame = rig.world_frame;
     for (const auto& name : tp::jointNames()) out.joint_names.push_back(name);
+    tp::PoseFile unfiltered = out;
+    tp::JointFilter filter(args.filter);
+    tp::JointFilter pass_through([] {
+      tp::JointFilterOptions o;
+      o.enabled = false;
+      return o;
+    }());
 
     const auto start = std::chrono::steady_clock::now();
     double fusion_ms = 0, triangulation_ms = 0;
@@ -330,16 +410,13 @@ int main(int argc, char** argv) {
       const tp::FrameOutput result = pipeline.process(views);
       fusion_ms += result.fusion_ms;
       triangulation_ms += result.triangulation_ms;
-      if (result.skeleton.valid) policy.setRoot(result.skeleton.root, static_cast<double>(f));
+      const tp::FilteredSkeleton filtered = filter.update(t / args.rate, result.skeleton);
+      // Feedback as in the live graph: the published (filtered) root, and only a triangulated
+      // one (the pair nodelet ignores a root with no views).
+      if (filtered.skeleton.valid && result.skeleton.valid)
+        policy.setRoot(filtered.skeleton.root, static_cast<double>(f));
 
-      tp::FrameRecord record;
-      record.id = id;
-      for (const auto& joint : result.skeleton.joints) {
-        record.joints_3d.push_back(joint.valid ? joint.position
-                                               : Eigen::Vector3d::Constant(std::nan("")));
-        record.confidence.push_back(joint.valid ? joint.confidence : 0.f);
-        record.num_views.push_back(joint.valid ? joint.num_views : 0);
-      }
+      tp::FrameRecord record = skeletonRecord(id, filtered);
       for (size_t c = 0; c < rig.cameras.size(); ++c) {
         const tp::ViewOutput& view = result.views[c];
         if (view.joints.empty()) continue;
@@ -352,6 +429,11 @@ int main(int argc, char** argv) {
         v.crop = view.crop.box();
         record.views[rig.cameras[c].name] = std::move(v);
       }
+      if (!args.unfiltered_out.empty()) {
+        tp::FrameRecord raw = skeletonRecord(id, pass_through.update(t, result.skeleton));
+        raw.views = record.views;
+        unfiltered.frames.push_back(std::move(raw));
+      }
       out.frames.push_back(std::move(record));
 
       const double elapsed =
@@ -361,6 +443,7 @@ int main(int argc, char** argv) {
     }
     std::fprintf(stderr, "\n");
     tp::writePoseFile(out, args.out);
+    if (!args.unfiltered_out.empty()) tp::writePoseFile(unfiltered, args.unfiltered_out);
 
     const double elapsed =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -381,6 +464,8 @@ int main(int argc, char** argv) {
     line["fusion_ms_mean"] = fusion_ms / ids.size();
     line["triangulation_ms_mean"] = triangulation_ms / ids.size();
     line["frames_per_s"] = ids.size() / std::max(elapsed, 1e-9);
+    line["filter"] = args.filter.enabled;
+    line["filter_rejections"] = filter.rejections();
     std::cout << line.dump() << std::endl;
   } catch (const tp::RigError& e) {
     std::cerr << "offline_pipeline: rig error: " << e.what() << "\n";
