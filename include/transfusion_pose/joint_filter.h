@@ -29,10 +29,10 @@ struct JointFilterOptions {
   bool enabled = true;
   // m: standard deviation of a joint triangulated from 2 views with no reprojection error; it
   // shrinks with sqrt(2 / views) and grows with (1 + reprojection_error / reprojection_scale).
-  double measurement_noise = 0.08;
+  double measurement_noise = 0.15;
   double reprojection_scale = 10.0;  // px
   // m^2/s^3: spectral density of the white acceleration of the constant-velocity model.
-  double process_noise = 20.0;
+  double process_noise = 3.0;
   double initial_velocity = 1.5;  // m/s: standard deviation of a new track's (unknown) velocity
   // Squared Mahalanobis distance (3 degrees of freedom) above which a measurement is rejected
   // as an outlier (16.27: chi-square 99.9 %).
@@ -42,10 +42,13 @@ struct JointFilterOptions {
   int max_rejections = 3;
   // s: a joint without an accepted measurement is predicted for up to this long, then missing.
   double max_prediction = 0.35;
+  // s: while predicted, a joint's velocity relative to the root decays with this time constant,
+  // so a lost limb moves with the body (0: its own constant velocity; the root keeps its own).
+  double prediction_time_constant = 0.02;
   // s: a forward stamp jump larger than this (or any backward one) resets the filter.
   double max_time_jump = 1.0;
   // 0..1: fraction of a bone's deviation from its estimated length removed per pass (0: off).
-  double bone_stiffness = 0.5;
+  double bone_stiffness = 0.8;
   int bone_window = 100;     // measured lengths kept per bone for the running median
   int bone_min_samples = 5;  // lengths needed before a bone is constrained
 };

@@ -9,6 +9,10 @@
 
 namespace transfusion_pose {
 
+namespace {
+constexpr int kRoot = 0;  // skeleton.h: the pelvis comes first
+}  // namespace
+
 std::vector<JointFilterParameter> jointFilterParameters(JointFilterOptions& o) {
   return {{"measurement_noise", &o.measurement_noise},
           {"reprojection_scale", &o.reprojection_scale},
@@ -17,6 +21,7 @@ std::vector<JointFilterParameter> jointFilterParameters(JointFilterOptions& o) {
           {"gate", &o.gate},
           {"max_rejections", nullptr, &o.max_rejections},
           {"max_prediction", &o.max_prediction},
+          {"prediction_time_constant", &o.prediction_time_constant},
           {"max_time_jump", &o.max_time_jump},
           {"bone_stiffness", &o.bone_stiffness},
           {"bone_window", nullptr, &o.bone_window},
@@ -38,6 +43,8 @@ std::string jointFilterOptionsProblem(const JointFilterOptions& o) {
       return std::string(p.first) + ": must be a finite number > 0, got " + text(p.second);
   if (!(o.max_prediction >= 0) || !std::isfinite(o.max_prediction))
     return "max_prediction: must be >= 0, got " + text(o.max_prediction);
+  if (!(o.prediction_time_constant >= 0) || !std::isfinite(o.prediction_time_constant))
+    return "prediction_time_constant: must be >= 0, got " + text(o.prediction_time_constant);
   if (!(o.bone_stiffness >= 0 && o.bone_stiffness <= 1))
     return "bone_stiffness: must be in [0, 1], got " + text(o.bone_stiffness);
   if (o.max_rejections < 1)
@@ -144,6 +151,7 @@ FilteredSkeleton JointFilter::update(double stamp, const Skeleton3DEstimate& mea
   for (int j = 0; j < kNumJoints; ++j) {
     Track& track = tracks_[j];
     const TriangulatedJoint& z = measured.joints[j];
+    const Eigen::Vector3d previous_position = track.position, previous_velocity = track.velocity;
     if (track.active && dt > 0) {
       track.position += dt * track.velocity;
       track.covariance = F * track.covariance * F.transpose() + Q;
@@ -183,6 +191,17 @@ FilteredSkeleton JointFilter::update(double stamp, const Skeleton3DEstimate& mea
         initialise(track, z.position, measurementVariance(z), stamp);
         status = JointStatus::kMeasured;
       }
+    }
+    const Track& body = tracks_[kRoot];  // updated first (joint 0)
+    if (status == JointStatus::kPredicted && j != kRoot && body.active &&
+        options_.prediction_time_constant > 0 && dt > 0) {
+      // Limbs swing back and forth about a body that moves steadily: unobserved, a joint's
+      // velocity relative to the root decays (over prediction_time_constant) instead of
+      // carrying the joint away at its last speed.
+      const double tau = options_.prediction_time_constant, decay = std::exp(-dt / tau);
+      const Eigen::Vector3d relative = previous_velocity - body.velocity;
+      track.position = previous_position + dt * body.velocity + tau * (1 - decay) * relative;
+      track.velocity = body.velocity + decay * relative;
     }
     out.status[j] = status;
     positions[j] = track.position;

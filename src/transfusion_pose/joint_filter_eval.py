@@ -9,7 +9,8 @@ unfiltered skeletons come from the same network outputs. Against the ground trut
   * bone_std_mm: per limb the standard deviation of its length over the sequence, averaged;
   * mpjpe_mm: mean joint error over the (frame, joint) entries both runs have;
   * lag_ms: per joint the time shift of the ground truth that fits the output best (least
-    squares, linear interpolation, 5 ms steps), the median over joints; positive = late.
+    squares, linear interpolation, 5 ms steps), the median over joints (lag_ms_max_joint: the
+    largest); positive = late.
 Gap benchmark: filter_poses re-runs the filter on the unfiltered skeletons with a joint (or a
 whole frame) removed for 1..3 frames every GAP_EVERY frames; the error of the predicted entries
 is compared with the filter's usual error at the same entries (the run without removals).
@@ -69,6 +70,11 @@ def joint_errors_mm(P, G):
 
 def lag_ms(P, G, rate, max_shift_s=0.3, step_s=0.005):
     """Median over joints of the shift s (ms) minimising |P(t) - G(t - s)|^2."""
+    return float(np.median(joint_lags_ms(P, G, rate, max_shift_s, step_s)))
+
+
+def joint_lags_ms(P, G, rate, max_shift_s=0.3, step_s=0.005):
+    """Per joint the shift s (ms) minimising |P(t) - G(t - s)|^2 (NaN without data)."""
     t = np.arange(len(G)) / rate
     shifts = np.arange(-max_shift_s, max_shift_s + 1e-9, step_s)
     lags = []
@@ -83,16 +89,16 @@ def lag_ms(P, G, rate, max_shift_s=0.3, step_s=0.005):
             cost = np.nanmean(d)
             if cost < best_cost:
                 best, best_cost = s, cost
-        if best is not None:
-            lags.append(best)
-    return float(1000 * np.median(lags))
+        lags.append(np.nan if best is None else 1000 * best)
+    return np.array(lags)
 
 
 def metrics(P, G, rate, common):
     """common: boolean (frames, 17) mask of the entries MPJPE is taken over."""
     err = joint_errors_mm(P, G)
     return {"accel_error_m_s2": accel_error(P, G, rate), "bone_std_mm": bone_std_mm(P),
-            "mpjpe_mm": float(np.mean(err[common])), "lag_ms": lag_ms(P, G, rate)}
+            "mpjpe_mm": float(np.mean(err[common])), "lag_ms": lag_ms(P, G, rate),
+            "lag_ms_max_joint": float(np.nanmax(joint_lags_ms(P, G, rate)))}
 
 
 def _write(pose, frames, path):

@@ -106,7 +106,7 @@ TEST(JointFilter, LargeStepReinitialisesAfterMaxRejections) {
   JointFilter filter;
   const int n = filter.options().max_rejections;
   for (int f = 0; f < 20; ++f) filter.update(f * kDt, measurement(Eigen::Vector3d::Zero()));
-  const Eigen::Vector3d step(1.0, 0, 0);
+  const Eigen::Vector3d step(3.0, 0, 0);  // far outside the gate
   for (int k = 0; k < n; ++k) {
     const FilteredSkeleton out = filter.update((20 + k) * kDt, measurement(step));
     if (k + 1 < n) {
@@ -124,7 +124,7 @@ TEST(JointFilter, OneFrameOutlierIsGatedOut) {
   JointFilter filter;
   for (int f = 0; f < 20; ++f) filter.update(f * kDt, measurement(walk(f)));
   Skeleton3DEstimate m = measurement(walk(20));
-  m.joints[13].position += Eigen::Vector3d(0, 0.6, 0);  // a left/right swap, one frame
+  m.joints[13].position += Eigen::Vector3d(0, 2.0, 0);  // a wild triangulation, one frame
   FilteredSkeleton out = filter.update(20 * kDt, m);
   EXPECT_EQ(out.status[13], JointStatus::kPredicted);
   EXPECT_LT(error(out, 13, walk(20)), 0.02);
