@@ -72,9 +72,9 @@
     <param name="view_rule" value="$(arg view_rule)"/>
     <param name="intrinsics" value="$(arg intrinsics)"/>
     <!-- Temporal filter: set only when given, so the nodelet's defaults (joint_filter.h) hold. -->
-    <param if="$(eval arg('filter').strip() != '')" name="filter" value="$(eval arg('filter').strip())"/>
-    <param if="$(eval arg('filter_max_prediction').strip() != '')" name="filter_max_prediction"
-           value="$(eval arg('filter_max_prediction').strip())"/>
+    <param if="$(eval str(arg('filter')).strip() != '')" name="filter" value="$(eval str(arg('filter')).strip())"/>
+    <param if="$(eval str(arg('filter_max_prediction')).strip() != '')" name="filter_max_prediction"
+           value="$(eval str(arg('filter_max_prediction')).strip())"/>
   </node>
 
   <node if="$(arg publish_rig_tf)" pkg="transfusion_pose" type="rig_tf_publisher.py"
