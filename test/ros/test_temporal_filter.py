@@ -3,9 +3,10 @@
 walking person, 5 Hz) as Keypoints2D. Every input stamp gets exactly one skeleton with that
 stamp; the left wrist lost for one instant and a whole instant without joints are PREDICTED
 (faint markers) close to the truth; a jump back in time resets the filter, whose first output
-is the measurement itself."""
+is the measurement itself. A bad ~filter_* parameter stops the nodelet with an error naming it."""
 import math
 import os
+import subprocess
 import sys
 import time
 import unittest
@@ -13,6 +14,7 @@ import unittest
 import numpy as np
 import rospy
 import rostest
+from rosgraph_msgs.msg import Log
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from graph_recorder import (GraphRecorder, keypoint_inputs, keypoints_message,  # noqa: E402
@@ -112,6 +114,28 @@ class TemporalFilter(unittest.TestCase):
         self.assertGreaterEqual(int(diag["resets (time went back)"]), 1, f"{diag}")
         self.assertEqual(diag["temporal filter"], "on")
         self.assertGreaterEqual(int(diag["filter: predicted joints"]), 18, f"{diag}")
+
+    def test_bad_parameter_is_named(self):
+        fatal = []
+        sub = rospy.Subscriber("/rosout", Log, lambda m: fatal.append(m.msg)
+                               if m.level >= Log.FATAL else None, queue_size=100)
+        time.sleep(1.0)  # subscribed before the nodelet starts
+        loader = subprocess.Popen(
+            ["rosrun", "nodelet", "nodelet", "load", "transfusion_pose/TriangulationNodelet",
+             "transfusion_pose_manager", "--no-bond", "__name:=bad_filter",
+             f"_rig:={rospy.get_param('~rig')}", "_filter_gate:=-1"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            deadline = time.time() + 30
+            while time.time() < deadline and not any("~filter_gate" in m for m in fatal):
+                time.sleep(0.2)
+        finally:
+            loader.terminate()
+            loader.wait(10)
+            sub.unregister()
+        self.assertTrue(any(m.startswith("~filter_gate: must be") for m in fatal), f"{fatal}")
+        # The good nodelet in the same manager is unaffected.
+        self.assertTrue(self.rec.triangulation_diagnostics())
 
 
 if __name__ == "__main__":
