@@ -27,5 +27,8 @@ std::string bodyFrameName(const std::string& body_id);
 // REP-155 frame of a joint, e.g. "l_wrist_<id>"; the root is "body_<id>", belly maps to REP-155's
 // "torso", and the joints REP-155 has no link for get "neck_<id>" / "nose_<id>".
 std::string jointFrameName(int joint, const std::string& body_id);
+// True for a frame name of that scheme (any body id): the nodelets' own TF output, which they
+// do not need to hear back.
+bool isBodyFrameName(const std::string& frame);
 
 }  // namespace transfusion_pose

@@ -38,12 +38,25 @@ int jointIndex(const std::string& name) {
 
 std::string bodyFrameName(const std::string& body_id) { return "body_" + body_id; }
 
+namespace {
+// REP-155 link names where one exists; the root is the body frame itself.
+const std::array<const char*, kNumJoints> rep155 = {
+    "body", "r_hip", "r_knee",     "r_ankle", "l_hip",   "l_knee",     "l_ankle", "torso",  "neck",
+    "nose", "head",  "l_shoulder", "l_elbow", "l_wrist", "r_shoulder", "r_elbow", "r_wrist"};
+}  // namespace
+
+bool isBodyFrameName(const std::string& frame) {
+  const std::string name = frame.rfind('/', 0) == 0 ? frame.substr(1) : frame;
+  for (const char* prefix : rep155) {
+    const std::string p = std::string(prefix) + "_";
+    if (name.size() > p.size() && name.compare(0, p.size(), p) == 0 &&
+        name.find('_', p.size()) == std::string::npos)
+      return true;
+  }
+  return false;
+}
+
 std::string jointFrameName(int joint, const std::string& body_id) {
-  // REP-155 link names where one exists; the root is the body frame itself.
-  static const std::array<const char*, kNumJoints> rep155 = {
-      "body",    "r_hip",   "r_knee",     "r_ankle", "l_hip",  "l_knee",
-      "l_ankle", "torso",   "neck",       "nose",    "head",   "l_shoulder",
-      "l_elbow", "l_wrist", "r_shoulder", "r_elbow", "r_wrist"};
   if (joint < 0 || joint >= kNumJoints) return "joint" + std::to_string(joint) + "_" + body_id;
   return std::string(rep155[joint]) + "_" + body_id;
 }

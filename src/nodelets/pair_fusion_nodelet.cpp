@@ -8,7 +8,6 @@
 #include <cv_bridge/cv_bridge.h>
 #include <nodelet/nodelet.h>
 #include <sensor_msgs/RegionOfInterest.h>
-#include <tf2_ros/transform_listener.h>
 
 #include <array>
 #include <map>
@@ -20,6 +19,7 @@
 #include <vector>
 
 #include "camera_pose_source.h"
+#include "camera_tf_listener.h"
 #include "log_throttle.h"
 #include "pair_input.h"
 #include "start_guard.h"
@@ -73,7 +73,7 @@ class PairFusionNodelet : public nodelet::Nodelet {
   std::unique_ptr<PersonLocaliser> localiser_;  // none: full frame until a skeleton exists
   std::unique_ptr<image_transport::ImageTransport> it_;
   std::unique_ptr<tf2_ros::Buffer> tf_buffer_;
-  std::unique_ptr<tf2_ros::TransformListener> tf_listener_;
+  std::unique_ptr<CameraTfListener> tf_listener_;
   std::unique_ptr<CameraPoseSource> poses_;
   ros::Subscriber skeleton_sub_;
   std::unique_ptr<diagnostic_updater::Updater> updater_;
@@ -145,7 +145,7 @@ void PairFusionNodelet::start() {
                precisionName(params_.precision), pairs.size());
   if (params_.use_tf) {
     tf_buffer_ = std::make_unique<tf2_ros::Buffer>();
-    tf_listener_ = std::make_unique<tf2_ros::TransformListener>(*tf_buffer_, nh);
+    tf_listener_ = std::make_unique<CameraTfListener>(*tf_buffer_, nh);
   }
   poses_ = std::make_unique<CameraPoseSource>(rig_, params_.rig_path, tf_buffer_.get(),
                                               params_.tf_timeout,

@@ -69,3 +69,13 @@ TEST(Skeleton, Rep155FrameNames) {
   EXPECT_EQ(jointFrameName(17, "x"), "joint17_x");
   EXPECT_EQ(jointFrameName(-1, "x"), "joint-1_x");
 }
+
+TEST(Skeleton, RecognisesItsOwnFrameNames) {
+  for (int j = 0; j < transfusion_pose::kNumJoints; ++j)
+    EXPECT_TRUE(transfusion_pose::isBodyFrameName(transfusion_pose::jointFrameName(j, "b0001")));
+  EXPECT_TRUE(transfusion_pose::isBodyFrameName("body_x7k2p"));
+  EXPECT_TRUE(transfusion_pose::isBodyFrameName("/l_wrist_b0001"));
+  for (const char* other :
+       {"cam1_optical_frame", "world", "body_", "l_wrist", "base_link", "r_hip_camera_link"})
+    EXPECT_FALSE(transfusion_pose::isBodyFrameName(other)) << other;
+}

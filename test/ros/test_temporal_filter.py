@@ -133,7 +133,7 @@ class TemporalFilter(unittest.TestCase):
             loader.terminate()
             loader.wait(10)
             sub.unregister()
-        self.assertTrue(any(m.startswith("~filter_gate: must be") for m in fatal), f"{fatal}")
+        self.assertTrue(any("~filter_gate: must be" in m for m in fatal), f"{fatal}")
         # The good nodelet in the same manager is unaffected.
         self.assertTrue(self.rec.triangulation_diagnostics())
 

@@ -1,0 +1,81 @@
+// The triangulation nodelet's parameters: each default is written once, here or in the core
+// option struct it belongs to (InstantGrouperOptions, TriangulationOptions, JointFilterOptions),
+// and every value is checked before anything starts. A bad value throws StartGuard::Failure
+// naming the parameter.
+#pragma once
+
+#include <ros/ros.h>
+
+#include <string>
+
+#include "start_guard.h"
+#include "transfusion_pose/instant_grouper.h"
+#include "transfusion_pose/joint_filter.h"
+#include "transfusion_pose/triangulation.h"
+
+namespace transfusion_pose {
+
+struct TriangulationParameters {
+  std::string rig_path;  // ~rig, required
+  std::string body_id = "b0001", world_frame /* default: the rig's */;
+  std::string intrinsics = "camera_info";  // or "rig"
+  bool use_tf = true, publish_tf = true;
+  double marker_lifetime = 0.25;  // s
+  InstantGrouperOptions grouping;
+  TriangulationOptions triangulation;
+  JointFilterOptions filter;
+};
+
+inline TriangulationParameters readTriangulationParameters(const ros::NodeHandle& pnh) {
+  const auto fail = [](const std::string& message) { throw StartGuard::Failure(message); };
+  TriangulationParameters p;
+  if (!pnh.getParam("rig", p.rig_path) || p.rig_path.empty())
+    fail("~rig: required parameter (path of the rig YAML) is not set");
+  pnh.param("body_id", p.body_id, p.body_id);
+  pnh.param("world_frame", p.world_frame, p.world_frame);
+  pnh.param("intrinsics", p.intrinsics, p.intrinsics);
+  pnh.param("use_tf", p.use_tf, p.use_tf);
+  pnh.param("publish_tf", p.publish_tf, p.publish_tf);
+  pnh.param("marker_lifetime", p.marker_lifetime, p.marker_lifetime);
+  InstantGrouperOptions& g = p.grouping;
+  pnh.param("max_sync_diff", g.max_sync_diff, g.max_sync_diff);
+  pnh.param("max_wait", g.max_wait, g.max_wait);
+  pnh.param("camera_timeout", g.camera_timeout, g.camera_timeout);
+  pnh.param("backwards_tolerance", g.backwards_tolerance, g.backwards_tolerance);
+  TriangulationOptions& t = p.triangulation;
+  pnh.param("min_views", t.min_views, t.min_views);
+  g.min_views = t.min_views;
+  pnh.param("min_confidence", t.min_confidence, t.min_confidence);
+  pnh.param("max_reprojection_error", t.max_reprojection_error, t.max_reprojection_error);
+  std::string rule = "weighted";
+  pnh.param("view_rule", rule, rule);
+  if (rule == "weighted")
+    t.rule = TriangulationOptions::ViewRule::kWeighted;
+  else if (rule == "official")
+    t.rule = TriangulationOptions::ViewRule::kOfficial;
+  else
+    fail("~view_rule: expected 'weighted' or 'official', got '" + rule + "'");
+  pnh.param("filter", p.filter.enabled, p.filter.enabled);
+  for (const JointFilterParameter& f : jointFilterParameters(p.filter)) {
+    const std::string name = std::string("filter_") + f.name;
+    if (f.real != nullptr) pnh.param(name, *f.real, *f.real);
+    if (f.integer != nullptr) pnh.param(name, *f.integer, *f.integer);
+  }
+  const std::string filter_problem = jointFilterOptionsProblem(p.filter);
+  if (!filter_problem.empty()) fail("~filter_" + filter_problem);  // it starts with the name
+  if (p.intrinsics != "camera_info" && p.intrinsics != "rig")
+    fail("~intrinsics: expected 'camera_info' or 'rig', got '" + p.intrinsics + "'");
+  const std::pair<const char*, double> positive[] = {{"max_wait", g.max_wait},
+                                                     {"camera_timeout", g.camera_timeout},
+                                                     {"backwards_tolerance", g.backwards_tolerance},
+                                                     {"marker_lifetime", p.marker_lifetime}};
+  for (const auto& v : positive)
+    if (!(v.second > 0))
+      fail(std::string("~") + v.first + ": must be > 0, got " + std::to_string(v.second));
+  if (!(g.max_sync_diff >= 0))
+    fail("~max_sync_diff: must be >= 0, got " + std::to_string(g.max_sync_diff));
+  if (t.min_views < 2) fail("~min_views: must be >= 2, got " + std::to_string(t.min_views));
+  return p;
+}
+
+}  // namespace transfusion_pose
