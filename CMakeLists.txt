@@ -104,6 +104,11 @@ if(CATKIN_ENABLE_TESTING)
   foreach(rostest_file ${TP_ROSTESTS})
     add_rostest(${rostest_file} DEPENDENCIES transfusion_pose_nodelets)
   endforeach()
+  # The graph over three network namespaces (launch/pair_host.launch, triangulation_host.launch);
+  # skipped (77) where namespaces cannot be made.
+  add_test(NAME multi_host_netns
+           COMMAND bash ${PROJECT_SOURCE_DIR}/test/ros/multi_host_netns.sh ${CMAKE_BINARY_DIR})
+  set_tests_properties(multi_host_netns PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 240)
 endif()
 
 install(TARGETS transfusion_pose_core

@@ -34,13 +34,20 @@
   <arg name="pairs" default=" "
        doc="subset of the rig's pairs for this pair nodelet, e.g. [[cam1, cam3]] (empty: all)"/>
   <arg name="output" default="screen" doc="node output: screen or log"/>
+  <!-- Parts of the graph, for a graph spread over several hosts (pair_host.launch,
+       triangulation_host.launch). -->
+  <arg name="pair_fusion" default="true" doc="start the pair-fusion nodelet"/>
+  <arg name="pair_fusion_name" default="pair_fusion"
+       doc="node name of the pair-fusion nodelet (unique per host when there are several)"/>
+  <arg name="triangulation" default="true" doc="start the triangulation nodelet"/>
 
   <node if="$(arg start_manager)" pkg="nodelet" type="nodelet" name="$(arg manager)"
         args="manager" output="$(arg output)">
     <param name="num_worker_threads" value="4"/>
   </node>
 
-  <node pkg="nodelet" type="nodelet" name="pair_fusion" output="$(arg output)"
+  <node if="$(arg pair_fusion)" pkg="nodelet" type="nodelet" name="$(arg pair_fusion_name)"
+        output="$(arg output)"
         args="load transfusion_pose/PairFusionNodelet $(arg manager) $(arg bond)">
     <param name="rig" value="$(arg rig)"/>
     <param name="model" value="$(arg model)"/>
@@ -60,7 +67,8 @@
     <remap from="skeleton" to="triangulation/skeleton"/>
   </node>
 
-  <node pkg="nodelet" type="nodelet" name="triangulation" output="$(arg output)"
+  <node if="$(arg triangulation)" pkg="nodelet" type="nodelet" name="triangulation"
+        output="$(arg output)"
         args="load transfusion_pose/TriangulationNodelet $(arg manager) $(arg bond)">
     <param name="rig" value="$(arg rig)"/>
     <param name="body_id" value="$(arg body_id)"/>
