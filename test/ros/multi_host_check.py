@@ -27,25 +27,43 @@ class Recorder:
     def __init__(self, cameras):
         self.lock = threading.Lock()
         self.skeletons = []                          # [(wall, max num_views)]
-        self.keypoints = {c: [] for c in cameras}    # camera -> [wall]
+        self.keypoints = {c: [] for c in cameras}    # camera -> [(wall, stamp ns)]
         rospy.Subscriber(SKELETON_TOPIC, Skeleton3D, self._on_skeleton, queue_size=50)
         for c in cameras:
             rospy.Subscriber(f"/{c}/keypoints", Keypoints2D,
-                             lambda m, c=c: self._on_keypoints(c), queue_size=50)
+                             lambda m, c=c: self._on_keypoints(c, m), queue_size=50)
 
     def _on_skeleton(self, msg):
         with self.lock:
             self.skeletons.append((time.time(), max(msg.num_views, default=0)))
 
-    def _on_keypoints(self, camera):
+    def _on_keypoints(self, camera, msg):
         with self.lock:
-            self.keypoints[camera].append(time.time())
+            self.keypoints[camera].append((time.time(), msg.header.stamp.to_nsec()))
 
     def window(self, start, end):
         with self.lock:
             views = [v for t, v in self.skeletons if start <= t < end]
-            keypoints = {c: sum(start <= t < end for t in ts) for c, ts in self.keypoints.items()}
+            keypoints = {c: [(t, s) for t, s in ts if start <= t < end]
+                         for c, ts in self.keypoints.items()}
         return views, keypoints
+
+
+def arrival_spread(keypoints):
+    """Per instant that every camera reported: last minus first keypoints receipt, s. What the
+    triangulation's ~max_wait must cover for it to wait for every host."""
+    first, last, count = {}, {}, {}
+    for per_camera in keypoints.values():
+        for wall, stamp in per_camera:
+            first[stamp] = min(first.get(stamp, wall), wall)
+            last[stamp] = max(last.get(stamp, wall), wall)
+            count[stamp] = count.get(stamp, 0) + 1
+    spread = sorted(last[s] - first[s] for s in count if count[s] == len(keypoints))
+    if not spread:
+        return {}
+    return {"instants": len(spread), "median_ms": round(1000 * spread[len(spread) // 2]),
+            "p90_ms": round(1000 * spread[int(0.9 * (len(spread) - 1))]),
+            "max_ms": round(1000 * spread[-1])}
 
 
 def wait_until(predicate, timeout, what):
@@ -80,7 +98,7 @@ def summary(views, keypoints, seconds):
     return {"skeletons": len(views), "rate_hz": round(len(views) / seconds, 2),
             "mean_views": round(sum(views) / len(views), 2) if views else 0.0,
             "views_histogram": {str(v): views.count(v) for v in sorted(set(views))},
-            "keypoints_per_camera": keypoints}
+            "keypoints_per_camera": {c: len(k) for c, k in keypoints.items()}}
 
 
 def main():
@@ -120,6 +138,7 @@ def main():
     end = time.time()
     views1, keypoints1 = rec.window(start, end)
     phase1 = summary(views1, keypoints1, end - start)
+    phase1["keypoints_arrival_spread"] = arrival_spread(keypoints1)
     phase1["pair_host_rx_bytes_per_s"] = round((rx1 - rx0) / (end - start))
     phase1["pair_host_rx_bytes_per_s_per_camera"] = round((rx1 - rx0) / (end - start)
                                                           / args.rx_cameras)
@@ -145,7 +164,7 @@ def main():
           f"phase 2: {len(views2)} skeletons for {expected:.0f} published instants (>= 50 %)")
     check(views2 and max(views2) == 2 and min(views2) == 2,
           f"phase 2: every skeleton from the remaining pair's 2 views ({phase2['views_histogram']})")
-    silent = {c: keypoints2[c] for c in args.kill_cameras}
+    silent = {c: len(keypoints2[c]) for c in args.kill_cameras}
     check(not any(silent.values()), f"phase 2: no keypoints of the dead host's cameras {silent}")
     print("multi_host_check: " + ("PASSED" if not failures else f"{len(failures)} FAILED"),
           flush=True)

@@ -8,7 +8,8 @@
 # run, then kills everything in C and asserts 2-view skeletons go on; it prints the skeleton
 # rates. Nothing outside the namespaces it creates is configured; they are deleted on exit.
 # Exits 77 (ctest SKIP_RETURN_CODE) where namespaces cannot be made.
-# usage: multi_host_netns.sh [BUILD_DIR]   (data: $TRANSFUSION_POSE_TEST_DATA or BUILD/test_data)
+# usage: multi_host_netns.sh [BUILD_DIR]   (data: $TRANSFUSION_POSE_TEST_DATA or BUILD/test_data;
+#        MULTI_HOST_NETNS_KEEP=1 keeps the logs of every process)
 set -eo pipefail  # no -u: catkin's setup.bash reads unset variables
 export PATH="/usr/bin:/bin:/usr/sbin:/sbin:$PATH"
 REPO="$(cd "$(dirname "$0")/../.." && pwd)"
@@ -36,7 +37,7 @@ import sys
 import roslaunch.config
 args = ["master_address:=10.0.0.1", "pair_host_1:=10.0.0.2", "pair_host_2:=10.0.0.3",
         "threads:=1"]
-config = roslaunch.config.load_config_default([sys.argv[1]], None, args=args, verbose=False)
+config = roslaunch.config.load_config_default([(sys.argv[1], args)], None, verbose=False)
 where = {n.name: (n.machine_name, dict(n.env_args).get("ROS_HOSTNAME")) for n in config.nodes}
 expected = {"transfusion_pose_manager": ("triangulation_host", "10.0.0.1"),
             "triangulation": ("triangulation_host", "10.0.0.1"),
@@ -92,7 +93,11 @@ cleanup() {
       tail -n 40 "$f"
     done
   fi
-  rm -rf "$WORK"
+  if [ -n "$MULTI_HOST_NETNS_KEEP" ]; then
+    log "logs kept in $WORK"
+  else
+    rm -rf "$WORK"
+  fi
   exit $status
 }
 trap cleanup EXIT
@@ -125,6 +130,7 @@ on_host() {
   shift 3
   ip netns exec "$ns" env -u ROS_HOSTNAME ROS_MASTER_URI="$MASTER" ROS_IP="$address" \
     ROS_HOME="$WORK/ros_home_$name" "$@" >"$WORK/$name.log" 2>&1 &
+  disown  # killed with its namespace, on purpose: no job notice
 }
 
 # The env-loader of multi_host.launch finds a pair host's address from the route to the master.
@@ -152,8 +158,10 @@ done
 log "ok: the master in $NS_A answers from $NS_B and $NS_C"
 
 common=(rig:="$DATA/rig.yaml" bond:=--no-bond output:=screen)
+# The hosts' keypoints of one instant arrive up to ~0.25 s apart on this loaded 2-core machine
+# (printed as keypoints_arrival_spread): wait for them longer than the 0.15 s default.
 on_host "$NS_A" "$IP_A" triangulation roslaunch --wait transfusion_pose triangulation_host.launch \
-  "${common[@]}"
+  "${common[@]}" max_wait:=0.5
 on_host "$NS_B" "$IP_B" pair_host_b roslaunch --wait transfusion_pose pair_host.launch \
   "${common[@]}" name:=pair_fusion_b pairs:="[[cam1, cam3]]" model:="$DATA/model.pt" threads:=1
 on_host "$NS_C" "$IP_C" pair_host_c roslaunch --wait transfusion_pose pair_host.launch \
