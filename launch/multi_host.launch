@@ -30,6 +30,7 @@
     <include file="$(find transfusion_pose)/launch/pair_host.launch" pass_all_args="true">
       <arg name="name" value="pair_fusion_1"/>
       <arg name="pairs" value="$(arg pairs_1)"/>
+      <arg name="rviz" value="false"/>  <!-- rviz:=true is for the master's display -->
     </include>
   </group>
 
@@ -40,6 +41,7 @@
     <include file="$(find transfusion_pose)/launch/pair_host.launch" pass_all_args="true">
       <arg name="name" value="pair_fusion_2"/>
       <arg name="pairs" value="$(arg pairs_2)"/>
+      <arg name="rviz" value="false"/>  <!-- rviz:=true is for the master's display -->
     </include>
   </group>
 </launch>

@@ -103,6 +103,16 @@ cleanup() {
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
+# Namespaces left by a run that was killed outright (no EXIT trap): its pid is gone.
+for ns in $(ip netns list 2>/dev/null | sed -n 's/^\(tpmh[0-9]*[abc]\)\b.*/\1/p'); do
+  owner="${ns#tpmh}"
+  owner="${owner%?}"
+  if ! kill -0 "$owner" 2>/dev/null; then
+    ip netns pids "$ns" | xargs -r kill -KILL 2>/dev/null || true
+    ip netns del "$ns" 2>/dev/null || true
+  fi
+done
+
 if ! ip netns add "$NS_A" 2>"$WORK/netns.err"; then
   skip "cannot create a network namespace: $(cat "$WORK/netns.err")"
 fi
@@ -110,14 +120,19 @@ created+=("$NS_A")
 ip netns add "$NS_B" && created+=("$NS_B")
 ip netns add "$NS_C" && created+=("$NS_C")
 for ns in "$NS_A" "$NS_B" "$NS_C"; do ip -n "$ns" link set lo up; done
-ip -n "$NS_A" link add br0 type bridge
+if ! ip -n "$NS_A" link add br0 type bridge 2>"$WORK/netns.err"; then
+  skip "cannot create a bridge: $(cat "$WORK/netns.err")"
+fi
 ip -n "$NS_A" addr add "$IP_A/24" dev br0
 ip -n "$NS_A" link set br0 up
 for host in B C; do
   ns="${TAG}${host,,}"
   ip_var="IP_$host"
   # Both ends are created inside the namespaces: nothing appears in the host's namespace.
-  ip link add veth0 netns "$ns" type veth peer name "port$host" netns "$NS_A"
+  if ! ip link add veth0 netns "$ns" type veth peer name "port$host" netns "$NS_A" \
+    2>"$WORK/netns.err"; then
+    skip "cannot create a veth pair: $(cat "$WORK/netns.err")"
+  fi
   ip -n "$NS_A" link set "port$host" master br0 up
   ip -n "$ns" addr add "${!ip_var}/24" dev veth0
   ip -n "$ns" link set veth0 up
