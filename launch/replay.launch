@@ -6,6 +6,8 @@
   <arg name="loop" default="false" doc="play the bag in a loop"/>
   <arg name="rate" default="1.0" doc="playback rate factor"/>
   <arg name="delay" default="0.0" doc="extra seconds between graph ready and playback"/>
+  <arg name="wait_for_node" default=" "
+       doc="also wait until this node (a test's recorder) subscribes to every camera_info topic"/>
   <arg name="play_args" default=" "
        doc="extra rosbag play arguments, e.g. --wait-for-subscribers (tests) or --topics"/>
   <arg name="rig" default="$(find transfusion_pose)/config/rigs/h36m_s9.yaml"
@@ -34,12 +36,14 @@
     <param name="bag" value="$(arg bag)"/>
     <param name="rig" value="$(arg rig)"/>
     <param name="play_args" value="--loop -d $(arg delay) -r $(arg rate) $(arg play_args)"/>
+    <param name="wait_for_node" value="$(arg wait_for_node)"/>
   </node>
   <node unless="$(arg loop)" pkg="transfusion_pose" type="play_when_ready.py" name="rosbag_play"
         output="$(arg output)">
     <param name="bag" value="$(arg bag)"/>
     <param name="rig" value="$(arg rig)"/>
     <param name="play_args" value="-d $(arg delay) -r $(arg rate) $(arg play_args)"/>
+    <param name="wait_for_node" value="$(arg wait_for_node)"/>
   </node>
 
   <include file="$(find transfusion_pose)/launch/transfusion_pose.launch">

@@ -9,7 +9,9 @@ with the given arguments. On shutdown it deletes /use_sim_time, which replay.lau
 launch after it does not run on a stopped clock.
 
 Private parameters: ~bag (required), ~rig (required), ~play_args (extra rosbag play arguments,
-e.g. "--loop -r 0.5"), ~timeout (s to wait for the graph, default 120).
+e.g. "--loop -r 0.5"), ~timeout (s to wait for the graph, default 120), ~wait_for_node (a node,
+e.g. a rostest's, that must also be subscribed to every camera_info topic before playing: a
+recorder that connects late would miss the first frames).
 """
 import shlex
 import subprocess
@@ -27,11 +29,13 @@ def rig_topics(path):
     cameras = rig.get("cameras") or []
     fused = {name for pair in rig.get("pairs") or [] for name in pair}  # cameras with keypoints
     return ([f"/{c['name']}/keypoints" for c in cameras if c["name"] in fused],
-            [c["image_topic"] for c in cameras if c["name"] in fused])
+            [c["image_topic"] for c in cameras if c["name"] in fused],
+            [c["camera_info_topic"] for c in cameras if c["name"] in fused])
 
 
-def wait_for_graph(outputs, inputs, timeout):
-    """True once every output topic is advertised and every input topic has a subscriber."""
+def wait_for_graph(outputs, inputs, timeout, node="", node_topics=()):
+    """True once every output topic is advertised, every input topic has a subscriber and `node`
+    (if given) subscribes to every one of node_topics."""
     master = rosgraph.Master(rospy.get_name())
     deadline = time.time() + timeout
     missing = []
@@ -39,7 +43,10 @@ def wait_for_graph(outputs, inputs, timeout):
         published, subscribed, _ = master.getSystemState()
         advertised = {t for t, _ in published}
         listened = {t for t, nodes in subscribed if nodes}
+        by_node = {t for t, nodes in subscribed if node in nodes}
         missing = [t for t in outputs if t not in advertised] + [t for t in inputs if t not in listened]
+        if node:
+            missing += [f"{node} on {t}" for t in node_topics if t not in by_node]
         if not missing:
             return True, []
         time.sleep(0.2)
@@ -54,11 +61,13 @@ def main():
         return 2
     play_args = shlex.split(rospy.get_param("~play_args", ""))
     timeout = float(rospy.get_param("~timeout", 120.0))
-    keypoints, images = rig_topics(rig)
+    keypoints, images, infos = rig_topics(rig)
+    node = rospy.get_param("~wait_for_node", "").strip()
     rospy.on_shutdown(lambda: rosgraph.Master(rospy.get_name()).deleteParam("/use_sim_time")
                       if rosgraph.Master(rospy.get_name()).hasParam("/use_sim_time") else None)
     t0 = time.time()
-    ready, missing = wait_for_graph(keypoints + ["/triangulation/skeleton"], images, timeout)
+    ready, missing = wait_for_graph(keypoints + ["/triangulation/skeleton"], images, timeout,
+                                    node, infos)
     if not ready:
         rospy.logfatal("play_when_ready: the graph is not up after %.0f s (missing %s); not playing %s",
                        timeout, ", ".join(missing), bag)
