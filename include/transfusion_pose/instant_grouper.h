@@ -65,8 +65,16 @@ class InstantGrouper {
     // Time went back when a camera's own stamps do: one camera (host) lagging or with a clock
     // offset behind the others only makes its views late, it never resets everyone.
     auto& newest = newest_.at(static_cast<size_t>(camera));
+    // Just after a restart, views of the old timeline still in flight (other cameras, other
+    // hosts) are stale: dropped, not a second restart that would throw the new views away.
+    if (restarted_at_ && now - restarted_at_->second < options_.backwards_tolerance &&
+        stamp > restarted_at_->first + options_.backwards_tolerance) {
+      ++counters_.late;
+      return Arrival::kLate;
+    }
     if (newest && stamp + options_.backwards_tolerance < *newest) {
       restart();
+      restarted_at_ = std::make_pair(stamp, now);
       if (restarted) *restarted = true;
     }
     if (!newest || stamp > *newest) newest = stamp;
@@ -138,7 +146,8 @@ class InstantGrouper {
   InstantGrouperOptions options_;
   std::vector<double> last_heard_;
   std::map<double, Instant> pending_;
-  std::vector<std::optional<double>> newest_;  // per camera
+  std::vector<std::optional<double>> newest_;              // per camera
+  std::optional<std::pair<double, double>> restarted_at_;  // (first stamp, now) of the last restart
   bool heard_any_ = false, has_published_ = false;
   double last_published_ = 0;
   Counters counters_;

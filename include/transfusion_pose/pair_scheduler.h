@@ -9,6 +9,7 @@
 // cameras are dead or unsynchronised only loses its own turns, never blocks the others.
 #pragma once
 
+#include <chrono>
 #include <cmath>
 #include <condition_variable>
 #include <cstdint>
@@ -46,7 +47,21 @@ class PairScheduler {
   void offer(int pair, double stamp, Set set) {
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      if (has_newest_ && stamp < newest_ - options_.jump_back) restart();
+      const auto now = std::chrono::steady_clock::now();
+      // Just after a restart, sets of the old timeline still in flight are stale: dropped, not
+      // a second restart that would throw the new timeline's sets away.
+      if (restarted_ && now - restart_time_ < std::chrono::duration<double>(options_.jump_back) &&
+          stamp > restart_stamp_ + options_.jump_back) {
+        ++at(pair).counters.offered;
+        ++at(pair).counters.dropped;
+        return;
+      }
+      if (has_newest_ && stamp < newest_ - options_.jump_back) {
+        restart();
+        restarted_ = true;
+        restart_stamp_ = stamp;
+        restart_time_ = now;
+      }
       if (!has_newest_ || stamp > newest_) newest_ = stamp;
       has_newest_ = true;
       PairState& p = at(pair);
@@ -213,6 +228,9 @@ class PairScheduler {
   bool has_instant_ = false, has_newest_ = false, stopped_ = false;
   double instant_ = 0, newest_ = 0;
   uint64_t restarts_ = 0;
+  bool restarted_ = false;
+  double restart_stamp_ = 0;
+  std::chrono::steady_clock::time_point restart_time_;
 };
 
 }  // namespace transfusion_pose

@@ -24,9 +24,9 @@
 #include "pair_input.h"
 #include "start_guard.h"
 #include "transfusion_pose/crop_policy.h"
-#include "transfusion_pose/debug_image.h"
 #include "transfusion_pose/person_localiser.h"
 #include "transfusion_pose/stand_in_pairs.h"
+#include "view_publisher.h"
 
 namespace transfusion_pose {
 
@@ -39,8 +39,7 @@ class PairFusionNodelet : public nodelet::Nodelet {
  private:
   struct Camera {
     RigCamera rig;
-    ros::Publisher keypoints_pub;
-    image_transport::Publisher debug_pub, heatmap_pub;
+    std::unique_ptr<ViewPublisher> out;  // cameras in a pair only
     ros::Subscriber roi_sub;
   };
 
@@ -57,8 +56,6 @@ class PairFusionNodelet : public nodelet::Nodelet {
   bool localise(PairInput& pair, const PairSet& set, const std::array<cv::Mat, 2>& images,
                 const std::array<CameraModel, 2>& models);
   void publishNobody(PairInput& pair, const PairSet& set);
-  void publishImages(PairInput& pair, const PairSet& set, const std::array<cv::Mat, 2>& images,
-                     const std::array<ViewOutput, 2>& out, bool want_heatmaps);
 
   PairFusionParameters params_;
   Rig rig_;
@@ -123,23 +120,11 @@ void PairFusionNodelet::start() {
   } catch (const std::exception& e) {
     throw StartGuard::Failure("~" + std::string(e.what()));
   }
-  Network::Options network_options;
-  network_options.threads = params_.threads;
-  network_options.precision = params_.precision;
-  try {
-    network_ = std::make_shared<Network>(params_.model_path, network_options);
-    fusion_ = std::make_unique<PairFusion>(network_, params_.fusion);
-  } catch (const std::exception& e) {
-    throw StartGuard::Failure("~model: " + std::string(e.what()));
-  }
+  PairFusionModels models = loadPairFusionModels(params_);
+  network_ = std::move(models.network);
+  fusion_ = std::move(models.fusion);
+  localiser_ = std::move(models.localiser);
   policy_ = std::make_unique<CropPolicy>(params_.crop);
-  if (!params_.localiser_path.empty()) {
-    try {
-      localiser_ = std::make_unique<PersonLocaliser>(params_.localiser_path);
-    } catch (const std::exception& e) {
-      throw StartGuard::Failure("~localiser: " + std::string(e.what()));
-    }
-  }
   NODELET_INFO("loaded %s (%d px, gpe frame %s, %s), %zu pair(s)", params_.model_path.c_str(),
                fusion_->imageSize(), network_->metadata().gpe_frame.c_str(),
                precisionName(params_.precision), pairs.size());
@@ -164,9 +149,7 @@ void PairFusionNodelet::start() {
     bool used = false;  // publishers and ROI subscribers only for cameras in a pair
     for (const auto& p : indices) used = used || p.first == int(c) || p.second == int(c);
     if (!used) continue;
-    camera.keypoints_pub = nh.advertise<Keypoints2D>(name + "/keypoints", 5);
-    camera.debug_pub = it_->advertise(name + "/debug_image", 1);
-    camera.heatmap_pub = it_->advertise(name + "/heatmap_image", 1);
+    camera.out = std::make_unique<ViewPublisher>(nh, *it_, name);
     if (params_.use_roi)
       camera.roi_sub = nh.subscribe<sensor_msgs::RegionOfInterest>(
           name + "/roi", 1, [this, name](const sensor_msgs::RegionOfInterestConstPtr& msg) {
@@ -274,30 +257,11 @@ void PairFusionNodelet::workerLoop() {
 
 bool PairFusionNodelet::prepareView(PairInput& pair, int v, const PairSet& set,
                                     cv_bridge::CvImageConstPtr& image, CameraModel& model) {
-  const RigCamera& camera = pair.camera[v];
-  const Image& msg = *set.image[v];
-  std::string problem = viewInputProblem(msg, *set.info[v], camera), kind = "input";
-  if (problem.empty()) {
-    kind = "encoding";
-    try {
-      image = cv_bridge::toCvShare(set.image[v], sensor_msgs::image_encodings::BGR8);
-    } catch (const std::exception& e) {
-      problem = camera.image_topic + ": cannot convert the image to bgr8 (" + e.what() + ")";
-    }
-  }
-  if (problem.empty()) {
-    kind = "calibration";
-    const std::string& frame = msg.header.frame_id.empty() ? camera.frame_id : msg.header.frame_id;
-    try {
-      model = CameraModel(toIntrinsics(*set.info[v]),
-                          poses_->worldTcam(pair.cam[v], frame, msg.header.stamp), camera.name);
-    } catch (const std::exception& e) {
-      problem = camera.camera_info_topic + ": " + e.what();
-    }
-  }
+  std::string kind;
+  const std::string problem = pair.prepareView(set, v, *poses_, image, model, &kind);
   if (problem.empty()) return true;
   ++pair.failed;
-  if (throttle_.due(kind + " " + camera.name))
+  if (throttle_.due(kind + " " + pair.camera[v].name))
     NODELET_ERROR("%s; skipping pair %s", problem.c_str(), pair.name.c_str());
   return false;
 }
@@ -314,24 +278,25 @@ void PairFusionNodelet::process(PairInput& pair, const PairSet& set) {
     return;
   }
   std::array<ViewInput, 2> inputs;
+  std::array<std::string, 2> source;
   for (int v = 0; v < 2; ++v) {
-    CropSource source;
+    CropSource rule;
     inputs[v].image = &images[v];
     inputs[v].camera = &models[v];
     {
       std::lock_guard<std::mutex> lock(policy_mutex_);
       inputs[v].crop = policy_->choose(models[v], fusion_->imageSize(),
-                                       set.image[v]->header.stamp.toSec(), &source);
+                                       set.image[v]->header.stamp.toSec(), &rule);
     }
+    source[v] = toString(rule);
     std::lock_guard<std::mutex> lock(pair.stats_mutex);
-    pair.crop_source[v] = toString(source);
+    pair.crop_source[v] = source[v];
   }
   const int views = pair.stand_in ? 1 : 2;  // a stand-in publishes its orphan's view only
-  bool want_heatmaps = false;
-  for (int v = 0; v < views; ++v)
-    want_heatmaps = want_heatmaps || cameras_[pair.cam[v]]->heatmap_pub.getNumSubscribers() > 0;
   PairFusionOptions options = fusion_->options();
-  options.keep_heatmaps = want_heatmaps;  // lazy: copy heatmaps only when someone looks
+  options.keep_heatmaps = false;  // lazy: copy heatmaps only when someone looks
+  for (int v = 0; v < views; ++v)
+    options.keep_heatmaps = options.keep_heatmaps || cameras_[pair.cam[v]]->out->wantsHeatmaps();
   fusion_->setOptions(options);
   const std::array<ViewOutput, 2> out = fusion_->run(inputs[0], inputs[1]);
   const size_t non_finite = out[0].non_finite + out[1].non_finite;
@@ -341,45 +306,16 @@ void PairFusionNodelet::process(PairInput& pair, const PairSet& set) {
       NODELET_WARN("pair %s: %zu NaN/inf heatmap values from %s (joints there are invalid)",
                    pair.name.c_str(), non_finite, params_.model_path.c_str());
   }
-  for (int v = 0; v < views; ++v) {
-    const Image& msg = *set.image[v];
-    Keypoints2D keypoints = toKeypoints(out[v].joints, out[v].crop, pair.camera[v].name,
-                                        static_cast<int>(msg.width), static_cast<int>(msg.height));
-    keypoints.header = msg.header;
-    cameras_[pair.cam[v]]->keypoints_pub.publish(keypoints);
-  }
+  for (int v = 0; v < views; ++v) cameras_[pair.cam[v]]->out->publish(*set.image[v], out[v]);
   ++pair.processed;
-  {
-    std::lock_guard<std::mutex> lock(pair.stats_mutex);
-    pair.inference_ms.add(fusion_->lastStageTimes().inference_ms);
-    pair.total_ms.add((ros::WallTime::now() - start).toSec() * 1e3);
-    // In seconds: a Time difference beyond 2^31 s (a bogus stamp) would throw.
-    pair.latency_ms.add((ros::Time::now().toSec() - set.image[0]->header.stamp.toSec()) * 1e3);
-  }
-  publishImages(pair, set, images, out, want_heatmaps);
-}
-
-void PairFusionNodelet::publishImages(PairInput& pair, const PairSet& set,
-                                      const std::array<cv::Mat, 2>& images,
-                                      const std::array<ViewOutput, 2>& out, bool want_heatmaps) {
-  for (int v = 0; v < (pair.stand_in ? 1 : 2); ++v) {
-    Camera& camera = *cameras_[pair.cam[v]];
-    const std_msgs::Header& header = set.image[v]->header;
-    if (camera.debug_pub.getNumSubscribers() > 0) {
-      std::string label;
-      {
-        std::lock_guard<std::mutex> lock(pair.stats_mutex);
-        label = camera.rig.name + " crop: " + pair.crop_source[v];
-      }
-      camera.debug_pub.publish(
-          cv_bridge::CvImage(header, "bgr8", drawView(images[v], out[v], label)).toImageMsg());
-    }
-    if (want_heatmaps && camera.heatmap_pub.getNumSubscribers() > 0) {
-      const cv::Mat blend = drawHeatmaps(images[v], out[v], network_->metadata());
-      if (!blend.empty())
-        camera.heatmap_pub.publish(cv_bridge::CvImage(header, "bgr8", blend).toImageMsg());
-    }
-  }
+  // In seconds: a Time difference beyond 2^31 s (a bogus stamp) would throw.
+  pair.recordTimes(fusion_->lastStageTimes().inference_ms,
+                   (ros::WallTime::now() - start).toSec() * 1e3,
+                   (ros::Time::now().toSec() - set.image[0]->header.stamp.toSec()) * 1e3);
+  for (int v = 0; v < views; ++v)
+    cameras_[pair.cam[v]]->out->publishImages(set.image[v]->header, images[v], out[v],
+                                              pair.camera[v].name + " crop: " + source[v],
+                                              network_->metadata());
 }
 
 bool PairFusionNodelet::localise(PairInput& pair, const PairSet& set,
@@ -402,11 +338,7 @@ bool PairFusionNodelet::localise(PairInput& pair, const PairSet& set,
     seed = policy_->applyLocaliser(roots.empty() ? nullptr : &roots[0].position, stamp,
                                    localiser_->options().merge_distance);
   }
-  std::lock_guard<std::mutex> stats(pair.stats_mutex);
-  ++pair.localiser_runs;
-  pair.localiser_locks += seed ? 1 : 0;
-  pair.localiser_nobody += roots.empty() ? 1 : 0;
-  pair.localiser_ms.add(localiser_->lastMs());
+  pair.recordLocaliser(seed, roots.empty(), localiser_->lastMs());
   return !roots.empty();
 }
 
@@ -415,12 +347,7 @@ void PairFusionNodelet::publishNobody(PairInput& pair, const PairSet& set) {
   // crops). The keypoints go out all invalid, so triangulation hears the cameras at this stamp
   // and publishes an instant without joints.
   for (int v = 0; v < (pair.stand_in ? 1 : 2); ++v) {
-    Keypoints2D msg =
-        toKeypoints(std::vector<Joint2D>(kNumJoints), Crop(), pair.camera[v].name,
-                    static_cast<int>(set.image[v]->width), static_cast<int>(set.image[v]->height));
-    msg.crop = sensor_msgs::RegionOfInterest();
-    msg.header = set.image[v]->header;
-    cameras_[pair.cam[v]]->keypoints_pub.publish(msg);
+    cameras_[pair.cam[v]]->out->publishNobody(*set.image[v]);
     std::lock_guard<std::mutex> stats(pair.stats_mutex);
     pair.crop_source[v] = "nobody (localiser)";
   }

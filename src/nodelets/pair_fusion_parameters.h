@@ -6,6 +6,7 @@
 
 #include <ros/ros.h>
 
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -15,6 +16,7 @@
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/network.h"
 #include "transfusion_pose/pair_scheduler.h"
+#include "transfusion_pose/person_localiser.h"
 #include "transfusion_pose/pipeline.h"
 #include "transfusion_pose/rig.h"
 
@@ -141,6 +143,34 @@ inline std::vector<std::pair<std::string, std::string>> selectPairs(const ros::N
                        "] is not a pair of two cameras of " + rig_path);
   if (pairs.empty()) parameters::fail("~rig: " + rig_path + " defines no pairs");
   return pairs;
+}
+
+// What ~model and ~localiser name, loaded (their errors name the parameter).
+struct PairFusionModels {
+  std::shared_ptr<Network> network;
+  std::unique_ptr<PairFusion> fusion;
+  std::unique_ptr<PersonLocaliser> localiser;  // none: full frame until a skeleton exists
+};
+
+inline PairFusionModels loadPairFusionModels(const PairFusionParameters& p) {
+  PairFusionModels m;
+  Network::Options options;
+  options.threads = p.threads;
+  options.precision = p.precision;
+  try {
+    m.network = std::make_shared<Network>(p.model_path, options);
+    m.fusion = std::make_unique<PairFusion>(m.network, p.fusion);
+  } catch (const std::exception& e) {
+    parameters::fail("~model: " + std::string(e.what()));
+  }
+  if (!p.localiser_path.empty()) {
+    try {
+      m.localiser = std::make_unique<PersonLocaliser>(p.localiser_path);
+    } catch (const std::exception& e) {
+      parameters::fail("~localiser: " + std::string(e.what()));
+    }
+  }
+  return m;
 }
 
 }  // namespace transfusion_pose

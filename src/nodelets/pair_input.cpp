@@ -63,6 +63,31 @@ void PairInput::unsubscribe() {
   }
 }
 
+std::string PairInput::prepareView(const PairSet& set, int v, CameraPoseSource& poses,
+                                   cv_bridge::CvImageConstPtr& image, CameraModel& model,
+                                   std::string* kind) const {
+  const RigCamera& rc = camera[v];
+  const sensor_msgs::Image& msg = *set.image[v];
+  *kind = "input";
+  std::string problem = viewInputProblem(msg, *set.info[v], rc);
+  if (!problem.empty()) return problem;
+  *kind = "encoding";
+  try {
+    image = cv_bridge::toCvShare(set.image[v], sensor_msgs::image_encodings::BGR8);
+  } catch (const std::exception& e) {
+    return rc.image_topic + ": cannot convert the image to bgr8 (" + e.what() + ")";
+  }
+  *kind = "calibration";
+  const std::string& frame = msg.header.frame_id.empty() ? rc.frame_id : msg.header.frame_id;
+  try {
+    model = CameraModel(toIntrinsics(*set.info[v]),
+                        poses.worldTcam(cam[v], frame, msg.header.stamp), rc.name);
+  } catch (const std::exception& e) {
+    return rc.camera_info_topic + ": " + e.what();
+  }
+  return "";
+}
+
 std::string PairInput::checkSynchronisation(const PairFusionParameters& params) {
   // Raw receipts >> synchronised sets: the inputs do not synchronise (stamps differ, or the
   // queues are too short for the network delay).

@@ -15,6 +15,7 @@
 #include <message_filters/sync_policies/approximate_time.h>
 #pragma pop_macro("ROSCONSOLE_PACKAGE_NAME")
 
+#include <cv_bridge/cv_bridge.h>
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <message_filters/subscriber.h>
 #include <message_filters/sync_policies/exact_time.h>
@@ -29,6 +30,7 @@
 #include <mutex>
 #include <string>
 
+#include "camera_pose_source.h"
 #include "image_input.h"
 #include "pair_fusion_parameters.h"
 #include "running_stats.h"
@@ -60,6 +62,13 @@ class PairInput {
                  ImageCallback on_image);
   void unsubscribe();
 
+  // View v of a set as the network needs it: the bgr8 image and the camera model (intrinsics
+  // from camera_info, pose from `poses`). "" or the problem, naming the topic; *kind classes it
+  // (input, encoding, calibration) for throttling.
+  std::string prepareView(const PairSet& set, int v, CameraPoseSource& poses,
+                          cv_bridge::CvImageConstPtr& image, CameraModel& model,
+                          std::string* kind) const;
+
   // Every sync_check_period: "" or the warning (image_pipeline's stereo_view check).
   std::string checkSynchronisation(const PairFusionParameters& params);
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& status,
@@ -83,6 +92,19 @@ class PairInput {
   uint64_t localiser_runs = 0, localiser_locks = 0, localiser_nobody = 0;
   std::string crop_source[2] = {"none", "none"};
   double localiser_time = 0;  // stamp of the last localiser run (worker thread only)
+  void recordLocaliser(bool seed, bool nobody, double ms) {
+    std::lock_guard<std::mutex> lock(stats_mutex);
+    ++localiser_runs;
+    localiser_locks += seed ? 1 : 0;
+    localiser_nobody += nobody ? 1 : 0;
+    localiser_ms.add(ms);
+  }
+  void recordTimes(double inference, double total, double latency) {
+    std::lock_guard<std::mutex> lock(stats_mutex);
+    inference_ms.add(inference);
+    total_ms.add(total);
+    latency_ms.add(latency);
+  }
 
  private:
   using Image = sensor_msgs::Image;

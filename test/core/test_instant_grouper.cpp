@@ -121,3 +121,18 @@ TEST(InstantGrouper, ACameraLaggingBehindTheOthersIsLateNotAReset) {
   EXPECT_EQ(g.counters().restarts, 0u);
   EXPECT_EQ(g.counters().late, 5u);
 }
+
+TEST(InstantGrouper, OldViewsInFlightAfterALoopDoNotRestartAgain) {
+  Grouper g(2, {});
+  Instants out;
+  g.add(0, 105.8, 1, 0.0, &out);
+  g.add(1, 105.8, 2, 0.0, &out);
+  g.add(0, 100.0, 3, 0.05, &out);  // camera 0 loops first
+  // Camera 1's last old view arrives, then its new ones: one restart, the new instant complete.
+  EXPECT_EQ(g.add(1, 106.0, 4, 0.06, &out), Grouper::Arrival::kLate);
+  g.add(1, 100.0, 5, 0.07, &out);
+  EXPECT_EQ(g.counters().restarts, 1u);
+  ASSERT_EQ(out.size(), 2u);
+  EXPECT_DOUBLE_EQ(out[1].stamp, 100.0);
+  EXPECT_EQ(out[1].count, 2);
+}

@@ -188,3 +188,20 @@ TEST(PairScheduler, KeepsTheSetThePairOwesTheCurrentInstant) {
   EXPECT_EQ(takeNow(s), std::make_pair(1, 100));
   expectBalanced(s, 2);
 }
+
+TEST(PairScheduler, OldSetsInFlightAfterALoopDoNotRestartAgain) {
+  Scheduler s(2);
+  offer(s, 0, 105800);
+  offer(s, 1, 105800);
+  EXPECT_EQ(takeNow(s).second, 105800);
+  EXPECT_EQ(takeNow(s).second, 105800);
+  offer(s, 0, 100000);  // pair 0 loops first
+  offer(s, 1, 105833);  // pair 1's last old set, still in flight: dropped
+  offer(s, 1, 100000);
+  EXPECT_EQ(s.restarts(), 1u);
+  const auto first = takeNow(s), second = takeNow(s);  // the new instant, both pairs (in turn)
+  EXPECT_EQ(first.second, 100000);
+  EXPECT_EQ(second.second, 100000);
+  EXPECT_EQ(first.first + second.first, 1);
+  expectBalanced(s, 2);
+}
