@@ -65,9 +65,7 @@ class PairFusionNodelet : public nodelet::Nodelet {
   // Created when first needed, then only switched on and off (callbacks may hold them).
   std::map<std::pair<int, int>, std::unique_ptr<PairInput>> stand_ins_;  // (orphan, partner)
   std::unique_ptr<StandInPairs> stand_in_plan_;
-  std::shared_ptr<Network> network_;
-  std::unique_ptr<PairFusion> fusion_;
-  std::unique_ptr<PersonLocaliser> localiser_;  // none: full frame until a skeleton exists
+  PairFusionModels models_;
   std::unique_ptr<image_transport::ImageTransport> it_;
   std::unique_ptr<tf2_ros::Buffer> tf_buffer_;
   std::unique_ptr<CameraTfListener> tf_listener_;
@@ -112,7 +110,7 @@ void PairFusionNodelet::start() {
   if (params_.precision == Precision::kBFloat16 && !bf16Support().native)
     NODELET_WARN("~precision: bf16 requested, but %s", bf16Support().detail.c_str());
   rig_ = loadRigParameter(params_.rig_path);
-  const auto pairs = selectPairs(pnh, rig_, params_.rig_path);
+  const auto indices = selectPairs(pnh, rig_, params_.rig_path);
   // The transport before the model: a missing plugin fails in milliseconds, not after loading.
   it_ = std::make_unique<image_transport::ImageTransport>(nh);
   try {
@@ -120,14 +118,11 @@ void PairFusionNodelet::start() {
   } catch (const std::exception& e) {
     throw StartGuard::Failure("~" + std::string(e.what()));
   }
-  PairFusionModels models = loadPairFusionModels(params_);
-  network_ = std::move(models.network);
-  fusion_ = std::move(models.fusion);
-  localiser_ = std::move(models.localiser);
+  models_ = loadPairFusionModels(params_);
   policy_ = std::make_unique<CropPolicy>(params_.crop);
   NODELET_INFO("loaded %s (%d px, gpe frame %s, %s), %zu pair(s)", params_.model_path.c_str(),
-               fusion_->imageSize(), network_->metadata().gpe_frame.c_str(),
-               precisionName(params_.precision), pairs.size());
+               models_.fusion->imageSize(), models_.network->metadata().gpe_frame.c_str(),
+               precisionName(params_.precision), indices.size());
   if (params_.use_tf) {
     tf_buffer_ = std::make_unique<tf2_ros::Buffer>();
     tf_listener_ = std::make_unique<CameraTfListener>(*tf_buffer_, nh);
@@ -135,8 +130,6 @@ void PairFusionNodelet::start() {
   poses_ = std::make_unique<CameraPoseSource>(rig_, params_.rig_path, tf_buffer_.get(),
                                               params_.tf_timeout,
                                               ROSCONSOLE_DEFAULT_NAME "." + getName());
-  std::vector<std::pair<int, int>> indices;
-  for (const auto& p : pairs) indices.emplace_back(rig_.index(p.first), rig_.index(p.second));
   for (size_t c = 0; c < rig_.cameras.size(); ++c) {
     cameras_.push_back(std::make_unique<Camera>());
     Camera& camera = *cameras_.back();
@@ -181,13 +174,11 @@ void PairFusionNodelet::start() {
     pairs_.push_back(makePair(static_cast<int>(i), indices[i].first, indices[i].second, false));
   diagnostics_timer_ = nh.createWallTimer(
       ros::WallDuration(1.0), [this](const ros::WallTimerEvent&) { updater_->force_update(); });
-  sync_timer_ = nh.createWallTimer(
+  sync_timer_ = nh.createWallTimer(  // (stand-ins are checked by the plan, not by the counts)
       ros::WallDuration(params_.sync_check_period), [this](const ros::WallTimerEvent&) {
-        for (auto& pair : pairs_) {
-          const std::string warning = pair->checkSynchronisation(params_);
-          if (!warning.empty()) NODELET_WARN("%s", warning.c_str());
-        }
-        // (stand-ins are checked by the plan, not the counts)
+        for (auto& pair : pairs_)
+          if (const std::string w = pair->checkSynchronisation(params_); !w.empty())
+            NODELET_WARN("%s", w.c_str());
       });
   if (stand_in_plan_)
     stand_in_timer_ = nh.createWallTimer(ros::WallDuration(0.25),
@@ -201,7 +192,7 @@ std::unique_ptr<PairInput> PairFusionNodelet::makePair(int slot, int a, int b, b
   p->subscribe(
       *it_, getNodeHandle(), getPrivateNodeHandle(), params_,
       [this](PairSet&& set) {
-        const double stamp = set.image[0]->header.stamp.toSec();
+        const double stamp = set.image[0]->header.stamp.toSec();  // before the set is moved
         scheduler_->offer(set.pair->slot, stamp, std::move(set));
       },
       [this](int camera, const Image& image) {
@@ -273,7 +264,7 @@ void PairFusionNodelet::process(PairInput& pair, const PairSet& set) {
   for (int v = 0; v < 2; ++v)
     if (!prepareView(pair, v, set, cv_images[v], models[v])) return;
   const std::array<cv::Mat, 2> images = {cv_images[0]->image, cv_images[1]->image};
-  if (localiser_ && !localise(pair, set, images, models)) {
+  if (models_.localiser && !localise(pair, set, images, models)) {
     publishNobody(pair, set);
     return;
   }
@@ -285,7 +276,7 @@ void PairFusionNodelet::process(PairInput& pair, const PairSet& set) {
     inputs[v].camera = &models[v];
     {
       std::lock_guard<std::mutex> lock(policy_mutex_);
-      inputs[v].crop = policy_->choose(models[v], fusion_->imageSize(),
+      inputs[v].crop = policy_->choose(models[v], models_.fusion->imageSize(),
                                        set.image[v]->header.stamp.toSec(), &rule);
     }
     source[v] = toString(rule);
@@ -293,12 +284,12 @@ void PairFusionNodelet::process(PairInput& pair, const PairSet& set) {
     pair.crop_source[v] = source[v];
   }
   const int views = pair.stand_in ? 1 : 2;  // a stand-in publishes its orphan's view only
-  PairFusionOptions options = fusion_->options();
+  PairFusionOptions options = models_.fusion->options();
   options.keep_heatmaps = false;  // lazy: copy heatmaps only when someone looks
   for (int v = 0; v < views; ++v)
     options.keep_heatmaps = options.keep_heatmaps || cameras_[pair.cam[v]]->out->wantsHeatmaps();
-  fusion_->setOptions(options);
-  const std::array<ViewOutput, 2> out = fusion_->run(inputs[0], inputs[1]);
+  models_.fusion->setOptions(options);
+  const std::array<ViewOutput, 2> out = models_.fusion->run(inputs[0], inputs[1]);
   const size_t non_finite = out[0].non_finite + out[1].non_finite;
   if (non_finite > 0) {
     pair.non_finite += non_finite;
@@ -309,13 +300,13 @@ void PairFusionNodelet::process(PairInput& pair, const PairSet& set) {
   for (int v = 0; v < views; ++v) cameras_[pair.cam[v]]->out->publish(*set.image[v], out[v]);
   ++pair.processed;
   // In seconds: a Time difference beyond 2^31 s (a bogus stamp) would throw.
-  pair.recordTimes(fusion_->lastStageTimes().inference_ms,
+  pair.recordTimes(models_.fusion->lastStageTimes().inference_ms,
                    (ros::WallTime::now() - start).toSec() * 1e3,
                    (ros::Time::now().toSec() - set.image[0]->header.stamp.toSec()) * 1e3);
   for (int v = 0; v < views; ++v)
     cameras_[pair.cam[v]]->out->publishImages(set.image[v]->header, images[v], out[v],
                                               pair.camera[v].name + " crop: " + source[v],
-                                              network_->metadata());
+                                              models_.network->metadata());
 }
 
 bool PairFusionNodelet::localise(PairInput& pair, const PairSet& set,
@@ -325,20 +316,20 @@ bool PairFusionNodelet::localise(PairInput& pair, const PairSet& set,
   {
     std::lock_guard<std::mutex> lock(policy_mutex_);
     if (!policy_->localiserDue({models[0].name(), models[1].name()}, stamp, pair.localiser_time,
-                               localiser_->options().confirm_period))
+                               models_.localiser->options().confirm_period))
       return true;
   }
   // No fresh ROIs or skeleton (or time to confirm the skeleton): find the person in the pair's
   // full frames.
-  const auto roots = localiser_->locate({images[0], images[1]}, {&models[0], &models[1]});
+  const auto roots = models_.localiser->locate({images[0], images[1]}, {&models[0], &models[1]});
   pair.localiser_time = stamp;
   bool seed = false;
   {
     std::lock_guard<std::mutex> lock(policy_mutex_);
     seed = policy_->applyLocaliser(roots.empty() ? nullptr : &roots[0].position, stamp,
-                                   localiser_->options().merge_distance);
+                                   models_.localiser->options().merge_distance);
   }
-  pair.recordLocaliser(seed, roots.empty(), localiser_->lastMs());
+  pair.recordLocaliser(seed, roots.empty(), models_.localiser->lastMs());
   return !roots.empty();
 }
 

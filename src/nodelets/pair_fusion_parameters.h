@@ -118,10 +118,10 @@ inline Rig loadRigParameter(const std::string& path) {
   }
 }
 
-// The rig's pairs, or the ~pairs subset ([[cam1, cam3], ...]), each checked against the rig.
-inline std::vector<std::pair<std::string, std::string>> selectPairs(const ros::NodeHandle& pnh,
-                                                                    const Rig& rig,
-                                                                    const std::string& rig_path) {
+// The rig's pairs, or the ~pairs subset ([[cam1, cam3], ...]), each checked against the rig; as
+// rig camera indices.
+inline std::vector<std::pair<int, int>> selectPairs(const ros::NodeHandle& pnh, const Rig& rig,
+                                                    const std::string& rig_path) {
   std::vector<std::pair<std::string, std::string>> pairs = rig.pairs;
   XmlRpc::XmlRpcValue param;
   if (pnh.getParam("pairs", param)) {
@@ -142,7 +142,9 @@ inline std::vector<std::pair<std::string, std::string>> selectPairs(const ros::N
       parameters::fail("~pairs: [" + p.first + ", " + p.second +
                        "] is not a pair of two cameras of " + rig_path);
   if (pairs.empty()) parameters::fail("~rig: " + rig_path + " defines no pairs");
-  return pairs;
+  std::vector<std::pair<int, int>> indices;
+  for (const auto& p : pairs) indices.emplace_back(rig.index(p.first), rig.index(p.second));
+  return indices;
 }
 
 // What ~model and ~localiser name, loaded (their errors name the parameter).
