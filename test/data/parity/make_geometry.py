@@ -1,0 +1,73 @@
+#!/usr/bin/python3
+"""Writes test/data/parity/geometry.json: inputs and the Python package's outputs for the concepts
+that exist in both languages (crop affine and the root box rule, GPE token rays in the world and
+the pair frame, projection with distortion, undistortion), on two rigs of the repository. Read by
+test/core/test_parity.cpp and test/python/test_parity.py: if either side's geometry changes, one
+of them fails. Regenerate only on purpose (a deliberate change of the maths), and say so.
+
+    PYTHONPATH=src /usr/bin/python3 test/data/parity/make_geometry.py
+"""
+import json
+import os
+
+import numpy as np
+
+from transfusion_pose.crop import Crop
+from transfusion_pose.gpe import crop_rays, pair_frame
+from transfusion_pose.rig import load_rig
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.abspath(os.path.join(HERE, "..", "..", ".."))
+SIZE, STRIDE = 128, 8
+TOKENS = list(range(0, (SIZE // STRIDE) ** 2, 7))  # a spread of the 256 tokens: a small file
+CASES = [
+    # rig (repository-relative), pair, a root seen by both cameras (world, m)
+    ("config/rigs/h36m_s9.yaml", ("cam1", "cam3"), (-0.2, 0.3, 0.9)),
+    ("config/rigs/h36m_s9.yaml", ("cam2", "cam4"), (0.4, -0.5, 1.0)),
+    ("test/data/rigs/valid_two_cameras.yaml", ("left", "right"), (0.0, 0.1, 1.5)),
+]
+
+
+def rays(all_rays):
+    return np.round(all_rays[TOKENS].astype(float), 7).tolist()  # float32 rays: 7 digits
+
+
+def case(rig_path, pair, root):
+    rig = load_rig(os.path.join(REPO, rig_path))
+    a, b = rig.camera(pair[0]).model, rig.camera(pair[1]).model
+    M = pair_frame(a, b)
+    rng = np.random.default_rng(7)
+    views = []
+    for cam in (a, b):
+        crops = [("root", Crop.from_root(cam, np.array(root), SIZE)),
+                 ("explicit", Crop(np.array([cam.width * 0.4, cam.height * 0.55]),
+                                   0.5 * max(cam.width, cam.height), SIZE))]
+        world = np.array(root) + rng.uniform(-0.8, 0.8, size=(6, 3))
+        pixels = rng.uniform([0, 0], [cam.width, cam.height], size=(6, 2))
+        views.append({
+            "camera": cam.name,
+            "crops": [{"kind": kind, "center": c.center.tolist(), "side": float(c.side),
+                       "affine": np.asarray(c.affine()).tolist(),
+                       "rays_world": rays(crop_rays(cam, c, STRIDE)),
+                       "rays_pair": rays(crop_rays(cam, c, STRIDE, "pair", M))}
+                      for kind, c in crops],
+            "world_points": world.tolist(),
+            "projected": cam.project(world).tolist(),
+            "pinhole": cam.project_pinhole(world).tolist(),
+            "distorted_pixels": pixels.tolist(),
+            "undistorted": cam.undistort(pixels).tolist(),
+        })
+    return {"rig": rig_path, "pair": list(pair), "root": list(root), "size": SIZE,
+            "stride": STRIDE, "tokens": TOKENS, "pair_frame": M.tolist(), "views": views}
+
+
+def main():
+    doc = {"about": "written by make_geometry.py from the Python package; see its docstring",
+           "cases": [case(*c) for c in CASES]}
+    with open(os.path.join(HERE, "geometry.json"), "w") as f:
+        json.dump(doc, f, indent=None, separators=(",", ":"))
+        f.write("\n")
+
+
+if __name__ == "__main__":
+    main()
