@@ -32,6 +32,7 @@ class InstantGrouper {
  public:
   struct Instant {
     double stamp = 0, first_arrival = 0;
+    int opener = -1;  // the camera whose view opened it (its stamp is `stamp`)
     std::vector<std::optional<View>> views;  // per camera
     int count = 0;
   };
@@ -87,6 +88,7 @@ class InstantGrouper {
       Instant instant;
       instant.stamp = stamp;
       instant.first_arrival = now;
+      instant.opener = camera;
       instant.views.resize(last_heard_.size());
       it = pending_.emplace(stamp, std::move(instant)).first;
     }

@@ -126,17 +126,11 @@ void PairInput::diagnose(diagnostic_updater::DiagnosticStatusWrapper& status,
                          const PairScheduler<PairSet>::Counters& scheduled, uint64_t missing_tf_a,
                          uint64_t missing_tf_b, uint64_t scheduler_restarts) {
   using diagnostic_msgs::DiagnosticStatus;
-  const Totals now{
-      ros::WallTime::now(), received[0] + received[2], synced, processed, failed, non_finite};
-  health_.push_back(now);
-  while (health_.size() > 2 && (now.at - health_[1].at).toSec() >= kHealthWindow)
-    health_.pop_front();
-  const Totals& then = health_.front();
-  const uint64_t images = now.images - then.images, sets = now.synced - then.synced,
-                 done = now.processed - then.processed, failures = now.failed - then.failed,
-                 bad_values = now.non_finite - then.non_finite;
-  const bool window_full = (now.at - then.at).toSec() >= kHealthWindow - 1.5;
-  const std::string window = std::to_string(static_cast<int>(kHealthWindow)) + " s";
+  bool window_full = false;
+  const auto [images, sets, done, failures, bad_values] = health_.update(
+      ros::WallTime::now().toSec(),
+      {received[0] + received[2], synced, processed, failed, non_finite}, &window_full);
+  const std::string window = std::to_string(static_cast<int>(health_.window())) + " s";
   if (stand_in && !active)
     status.summary(DiagnosticStatus::OK, "idle (stand-in, the rig pair is whole)");
   else if (failures > 0 && done == 0)

@@ -24,7 +24,6 @@
 #include <sensor_msgs/Image.h>
 
 #include <atomic>
-#include <deque>
 #include <functional>
 #include <memory>
 #include <mutex>
@@ -34,6 +33,7 @@
 #include "image_input.h"
 #include "pair_fusion_parameters.h"
 #include "running_stats.h"
+#include "transfusion_pose/health_window.h"
 #include "transfusion_pose/pair_scheduler.h"
 
 namespace transfusion_pose {
@@ -120,14 +120,8 @@ class PairInput {
   std::unique_ptr<message_filters::Synchronizer<ApproxPolicy>> approx_sync_;
   uint64_t window_received_[kInputs] = {0, 0, 0, 0}, window_synced_ = 0;  // sync check only
   bool not_synchronising_ = false;
-  // Health over the last kHealthWindow s, not since start: cumulative counters would report an
-  // old failure forever, or hide a new one behind old successes.
-  static constexpr double kHealthWindow = 10.0;
-  struct Totals {
-    ros::WallTime at;
-    uint64_t images = 0, synced = 0, processed = 0, failed = 0, non_finite = 0;
-  };
-  std::deque<Totals> health_;  // diagnose() only
+  // images, synced, processed, failed, non-finite values over the last 10 s (diagnose() only)
+  HealthWindow<5> health_{10.0};
 };
 
 }  // namespace transfusion_pose

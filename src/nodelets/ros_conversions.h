@@ -138,6 +138,16 @@ inline std::string keypointsProblem(const Keypoints2D& msg) {
   return "";
 }
 
+// Empty string when the keypoints were found on an image of the camera's size, else why not.
+inline std::string keypointsSizeProblem(const Keypoints2D& msg, const CameraIntrinsics& in) {
+  if (static_cast<int>(msg.image_width) == in.width &&
+      static_cast<int>(msg.image_height) == in.height)
+    return "";
+  return "keypoints of a " + std::to_string(msg.image_width) + "x" +
+         std::to_string(msg.image_height) + " image but the camera is " + std::to_string(in.width) +
+         "x" + std::to_string(in.height);
+}
+
 inline std::vector<Joint2D> toJoints(const Keypoints2D& msg) {
   std::vector<Joint2D> joints(msg.x.size());
   for (size_t j = 0; j < joints.size(); ++j) {

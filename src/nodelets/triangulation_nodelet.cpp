@@ -8,7 +8,6 @@
 #include <sensor_msgs/CameraInfo.h>
 #include <tf2_ros/transform_broadcaster.h>
 
-#include <deque>
 #include <memory>
 #include <mutex>
 #include <pluginlib/class_list_macros.hpp>
@@ -22,6 +21,7 @@
 #include "running_stats.h"
 #include "skeleton_markers.h"
 #include "start_guard.h"
+#include "transfusion_pose/health_window.h"
 #include "transfusion_pose/pipeline.h"
 #include "triangulation_parameters.h"
 
@@ -43,7 +43,11 @@ class TriangulationNodelet : public nodelet::Nodelet {
   };
   using Grouper = InstantGrouper<Keypoints2DConstPtr>;
 
-  void onInit() override;
+  void onInit() override {
+    guard_.run(
+        getName(), getNodeHandle(), getPrivateNodeHandle(), [this] { start(); },
+        [this] { shutdown(); });
+  }
   void start();
   void shutdown();
   void onKeypoints(size_t camera, const Keypoints2DConstPtr& msg);
@@ -62,7 +66,6 @@ class TriangulationNodelet : public nodelet::Nodelet {
     }
   }
   void reset(const std::string& why);
-  void publishAll(std::vector<Grouper::Instant>& instants);
   void publish(const Grouper::Instant& instant);
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& status);
 
@@ -88,15 +91,8 @@ class TriangulationNodelet : public nodelet::Nodelet {
   uint64_t published_complete_ = 0, published_partial_ = 0, dropped_few_views_ = 0;
   uint64_t resets_ = 0, valid_skeletons_ = 0, predicted_joints_ = 0, filter_resets_ = 0;
   RunningStats latency_ms_, views_used_;
-  // Output health over the last 10 s: (wall time, keypoints received, skeletons published).
-  std::deque<std::tuple<double, uint64_t, uint64_t>> health_;
+  HealthWindow<2> health_{10.0};  // keypoints received, skeletons published
 };
-
-void TriangulationNodelet::onInit() {
-  guard_.run(
-      getName(), getNodeHandle(), getPrivateNodeHandle(), [this] { start(); },
-      [this] { shutdown(); });
-}
 
 void TriangulationNodelet::shutdown() {
   timer_.stop();
@@ -122,16 +118,7 @@ void TriangulationNodelet::start() {
   }
   if (params_.world_frame.empty()) params_.world_frame = rig_.world_frame;
   rig_.world_frame = params_.world_frame;
-  // ~cameras: subset of the rig's cameras to expect (default all).
-  std::vector<std::string> names;
-  if (!pnh.getParam("cameras", names))
-    for (const auto& c : rig_.cameras) names.push_back(c.name);
-  if (names.size() < 2)
-    throw StartGuard::Failure("~cameras: need at least 2 cameras, got " +
-                              std::to_string(names.size()));
-  for (const std::string& name : names) {
-    if (rig_.index(name) < 0)
-      throw StartGuard::Failure("~cameras: '" + name + "' is not a camera of " + params_.rig_path);
+  for (const std::string& name : selectCameras(pnh, rig_, params_.rig_path)) {
     auto camera = std::make_unique<Camera>();
     camera->rig = rig_.camera(name);
     camera->rig_index = rig_.index(name);
@@ -223,7 +210,7 @@ void TriangulationNodelet::onKeypoints(size_t c, const Keypoints2DConstPtr& msg)
   if (restarted)
     reset("stamps went back to " + std::to_string(msg->header.stamp.toSec()) + " s on " +
           camera.keypoints_topic + " (bag loop?)");
-  publishAll(due);
+  for (const Grouper::Instant& instant : due) publish(instant);
 }
 
 void TriangulationNodelet::onTimer() {
@@ -239,11 +226,7 @@ void TriangulationNodelet::onTimer() {
   last_now_ = now_ros;
   std::vector<Grouper::Instant> due;
   grouper_->poll(ros::WallTime::now().toSec(), &due);
-  publishAll(due);
-}
-
-void TriangulationNodelet::publishAll(std::vector<Grouper::Instant>& instants) {
-  for (const Grouper::Instant& instant : instants) publish(instant);
+  for (const Grouper::Instant& instant : due) publish(instant);
 }
 
 void TriangulationNodelet::publish(const Grouper::Instant& instant) {
@@ -251,24 +234,14 @@ void TriangulationNodelet::publish(const Grouper::Instant& instant) {
   std::vector<View2D> views;
   models.reserve(cameras_.size());
   // The stamp of the view that opened the instant, exactly (a double loses the nanoseconds).
-  ros::Time stamp(instant.stamp);
-  for (const auto& view : instant.views)
-    if (view && (*view)->header.stamp.toSec() == instant.stamp) {
-      stamp = (*view)->header.stamp;
-      break;
-    }
+  const ros::Time stamp = (*instant.views[instant.opener])->header.stamp;
   for (size_t c = 0; c < cameras_.size(); ++c) {
     if (!instant.views[c]) continue;
     const Keypoints2D& msg = **instant.views[c];
     Camera& camera = *cameras_[c];
     const CameraIntrinsics intrinsics =
         camera.info ? toIntrinsics(*camera.info) : camera.rig.intrinsics;
-    std::string problem;
-    if (static_cast<int>(msg.image_width) != intrinsics.width ||
-        static_cast<int>(msg.image_height) != intrinsics.height)
-      problem = "keypoints of a " + std::to_string(msg.image_width) + "x" +
-                std::to_string(msg.image_height) + " image but the camera is " +
-                std::to_string(intrinsics.width) + "x" + std::to_string(intrinsics.height);
+    std::string problem = keypointsSizeProblem(msg, intrinsics);
     const std::string& frame =
         msg.header.frame_id.empty() ? camera.rig.frame_id : msg.header.frame_id;
     try {
@@ -332,12 +305,10 @@ void TriangulationNodelet::diagnose(diagnostic_updater::DiagnosticStatusWrapper&
   }
   // Over the last 10 s, not since start: a stall now is an ERROR even after hours of output.
   const uint64_t published = published_complete_ + published_partial_;
-  health_.emplace_back(now, received, published);
-  while (health_.size() > 2 && now - std::get<0>(health_[1]) >= 10.0) health_.pop_front();
-  const auto& [then, received_then, published_then] = health_.front();
-  const bool window_full = now - then >= 8.5;
+  bool window_full = false;
+  const auto [heard, sent] = health_.update(now, {received, published}, &window_full);
   const Grouper::Counters& g = grouper_->counters();
-  if (window_full && received > received_then && published == published_then)
+  if (window_full && heard > 0 && sent == 0)
     status.summary(DiagnosticStatus::ERROR,
                    "stalled: keypoints arrive, no skeleton in 10 s (" +
                        std::to_string(dropped_few_views_ + g.dropped_few_views) +

@@ -7,10 +7,12 @@
 #include <ros/ros.h>
 
 #include <string>
+#include <vector>
 
 #include "start_guard.h"
 #include "transfusion_pose/instant_grouper.h"
 #include "transfusion_pose/joint_filter.h"
+#include "transfusion_pose/rig.h"
 #include "transfusion_pose/triangulation.h"
 
 namespace transfusion_pose {
@@ -76,6 +78,21 @@ inline TriangulationParameters readTriangulationParameters(const ros::NodeHandle
     fail("~max_sync_diff: must be >= 0, got " + std::to_string(g.max_sync_diff));
   if (t.min_views < 2) fail("~min_views: must be >= 2, got " + std::to_string(t.min_views));
   return p;
+}
+
+// ~cameras: the subset of the rig's cameras to expect (default all), each checked against the rig.
+inline std::vector<std::string> selectCameras(const ros::NodeHandle& pnh, const Rig& rig,
+                                              const std::string& rig_path) {
+  std::vector<std::string> names;
+  if (!pnh.getParam("cameras", names))
+    for (const auto& c : rig.cameras) names.push_back(c.name);
+  if (names.size() < 2)
+    throw StartGuard::Failure("~cameras: need at least 2 cameras, got " +
+                              std::to_string(names.size()));
+  for (const std::string& name : names)
+    if (rig.index(name) < 0)
+      throw StartGuard::Failure("~cameras: '" + name + "' is not a camera of " + rig_path);
+  return names;
 }
 
 }  // namespace transfusion_pose
