@@ -9,6 +9,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "cli.h"
 #include "transfusion_pose/joint_filter.h"
 #include "transfusion_pose/pose_file.h"
 #include "transfusion_pose/skeleton.h"
@@ -28,21 +29,7 @@ const char* kUsage =
     "joints with a per-joint status (0 missing, 1 measured, 2 predicted).\n"
     "  --filter-<option> V  a JointFilterOptions value (see offline_pipeline --help)\n";
 
-[[noreturn]] void usageError(const std::string& message) {
-  std::cerr << "filter_poses: error: " << message << "\n\n" << kUsage;
-  std::exit(2);
-}
-
-double parseNumber(const std::string& flag, const std::string& value) {
-  try {
-    size_t used = 0;
-    const double v = std::stod(value, &used);
-    if (used != value.size()) throw std::invalid_argument(value);
-    return v;
-  } catch (const std::exception&) {
-    usageError(flag + ": expected a number, got '" + value + "'");
-  }
-}
+const tp::Cli kCli{"filter_poses", kUsage};
 
 bool numeric(const std::string& s) {
   return !s.empty() && std::all_of(s.begin(), s.end(), ::isdigit);
@@ -64,7 +51,7 @@ int main(int argc, char** argv) {
       options.enabled = false;
       continue;
     }
-    if (i + 1 >= argc) usageError(flag + ": missing value");
+    if (i + 1 >= argc) kCli.usageError(flag + ": missing value");
     const std::string value = argv[++i];
     bool known = true;
     if (flag == "--in")
@@ -72,30 +59,31 @@ int main(int argc, char** argv) {
     else if (flag == "--out")
       out = value;
     else if (flag == "--rate")
-      rate = parseNumber(flag, value);
+      rate = kCli.parseDouble(flag, value);
     else
       known = false;
     for (const tp::JointFilterParameter& p : tp::jointFilterParameters(options)) {
       std::string name = p.name;
       std::replace(name.begin(), name.end(), '_', '-');
       if (known || flag != "--filter-" + name) continue;
-      const double v = parseNumber(flag, value);
+      const double v = kCli.parseDouble(flag, value);
       if (p.real != nullptr) *p.real = v;
       if (p.integer != nullptr) {
-        if (v != std::floor(v)) usageError(flag + ": expected an integer, got '" + value + "'");
+        if (v != std::floor(v))
+          kCli.usageError(flag + ": expected an integer, got '" + value + "'");
         *p.integer = static_cast<int>(v);
       }
       known = true;
     }
-    if (!known) usageError("unknown argument '" + flag + "'");
+    if (!known) kCli.usageError("unknown argument '" + flag + "'");
   }
-  if (in.empty() || out.empty()) usageError("--in and --out are required");
-  if (!(rate > 0)) usageError("--rate: must be > 0");
+  if (in.empty() || out.empty()) kCli.usageError("--in and --out are required");
+  if (!(rate > 0)) kCli.usageError("--rate: must be > 0");
   const std::string problem = tp::jointFilterOptionsProblem(options);
   if (!problem.empty()) {
     std::string name = problem.substr(0, problem.find(':'));
     std::replace(name.begin(), name.end(), '_', '-');
-    usageError("--filter-" + name + problem.substr(problem.find(':')));
+    kCli.usageError("--filter-" + name + problem.substr(problem.find(':')));
   }
   try {
     tp::PoseFile file = tp::readPoseFile(in);

@@ -21,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "cli.h"
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/evaluation.h"
 #include "transfusion_pose/joint_filter.h"
@@ -78,6 +79,8 @@ const char* kUsage =
     "                 of the sorted ids is at k / HZ s\n"
     "  --unfiltered-out RAW.json  also write the unfiltered skeletons of the same run\n";
 
+const tp::Cli kCli{"offline_pipeline", kUsage};
+
 struct Args {
   std::string rig, frames, model, out, gt, crop = "feedback", view_rule = "weighted";
   std::string precision = tp::precisionName(tp::Network::Options().precision);
@@ -91,33 +94,6 @@ struct Args {
   std::string unfiltered_out;
 };
 
-[[noreturn]] void usageError(const std::string& message) {
-  std::cerr << "offline_pipeline: error: " << message << "\n\n" << kUsage;
-  std::exit(2);
-}
-
-int parseInt(const std::string& flag, const std::string& value) {
-  try {
-    size_t used = 0;
-    const int v = std::stoi(value, &used);
-    if (used != value.size()) throw std::invalid_argument(value);
-    return v;
-  } catch (const std::exception&) {
-    usageError(flag + ": expected an integer, got '" + value + "'");
-  }
-}
-
-double parseDouble(const std::string& flag, const std::string& value) {
-  try {
-    size_t used = 0;
-    const double v = std::stod(value, &used);
-    if (used != value.size()) throw std::invalid_argument(value);
-    return v;
-  } catch (const std::exception&) {
-    usageError(flag + ": expected a number, got '" + value + "'");
-  }
-}
-
 // --filter-<option with dashes> V for every numeric JointFilterOptions field.
 bool parseFilterFlag(const std::string& flag, const std::string& value,
                      tp::JointFilterOptions& options) {
@@ -125,8 +101,8 @@ bool parseFilterFlag(const std::string& flag, const std::string& value,
     std::string name = p.name;
     std::replace(name.begin(), name.end(), '_', '-');
     if (flag != "--filter-" + name) continue;
-    if (p.real != nullptr) *p.real = parseDouble(flag, value);
-    if (p.integer != nullptr) *p.integer = parseInt(flag, value);
+    if (p.real != nullptr) *p.real = kCli.parseDouble(flag, value);
+    if (p.integer != nullptr) *p.integer = kCli.parseInt(flag, value);
     return true;
   }
   return false;
@@ -149,7 +125,7 @@ Args parseArgs(int argc, char** argv) {
       args.filter.enabled = flag == "--filter";
       continue;
     }
-    if (i + 1 >= argc) usageError(flag + ": missing value");
+    if (i + 1 >= argc) kCli.usageError(flag + ": missing value");
     const std::string value = argv[++i];
     if (flag == "--rig")
       args.rig = value;
@@ -166,47 +142,47 @@ Args parseArgs(int argc, char** argv) {
     else if (flag == "--view-rule")
       args.view_rule = value;
     else if (flag == "--threads")
-      args.threads = parseInt(flag, value);
+      args.threads = kCli.parseInt(flag, value);
     else if (flag == "--limit")
-      args.limit = parseInt(flag, value);
+      args.limit = kCli.parseInt(flag, value);
     else if (flag == "--precision")
       args.precision = value;
     else if (flag == "--localiser")
       args.localiser = value;
     else if (flag == "--localiser-every")
-      args.localiser_every = parseInt(flag, value);
+      args.localiser_every = kCli.parseInt(flag, value);
     else if (flag == "--rate")
-      args.rate = parseDouble(flag, value);
+      args.rate = kCli.parseDouble(flag, value);
     else if (flag == "--unfiltered-out")
       args.unfiltered_out = value;
     else if (!parseFilterFlag(flag, value, args.filter))
-      usageError("unknown argument '" + flag + "'");
+      kCli.usageError("unknown argument '" + flag + "'");
   }
-  if (args.rig.empty()) usageError("--rig is required");
-  if (args.frames.empty()) usageError("--frames is required");
-  if (args.model.empty()) usageError("--model is required");
-  if (args.out.empty()) usageError("--out is required");
+  if (args.rig.empty()) kCli.usageError("--rig is required");
+  if (args.frames.empty()) kCli.usageError("--frames is required");
+  if (args.model.empty()) kCli.usageError("--model is required");
+  if (args.out.empty()) kCli.usageError("--out is required");
   if (args.crop != "gt" && args.crop != "feedback" && args.crop != "full")
-    usageError("--crop: expected gt, feedback or full, got '" + args.crop + "'");
-  if (args.crop == "gt" && args.gt.empty()) usageError("--crop gt needs --gt");
+    kCli.usageError("--crop: expected gt, feedback or full, got '" + args.crop + "'");
+  if (args.crop == "gt" && args.gt.empty()) kCli.usageError("--crop gt needs --gt");
   if (args.view_rule != "weighted" && args.view_rule != "official")
-    usageError("--view-rule: expected weighted or official, got '" + args.view_rule + "'");
-  if (args.threads < 1) usageError("--threads: must be >= 1");
-  if (args.localiser_every < 0) usageError("--localiser-every: must be >= 0");
+    kCli.usageError("--view-rule: expected weighted or official, got '" + args.view_rule + "'");
+  if (args.threads < 1) kCli.usageError("--threads: must be >= 1");
+  if (args.localiser_every < 0) kCli.usageError("--localiser-every: must be >= 0");
   if (!args.localiser.empty() && args.crop != "feedback")
-    usageError("--localiser: only with --crop feedback");
-  if (!(args.rate > 0)) usageError("--rate: must be > 0");
+    kCli.usageError("--localiser: only with --crop feedback");
+  if (!(args.rate > 0)) kCli.usageError("--rate: must be > 0");
   const std::string filter_problem = tp::jointFilterOptionsProblem(args.filter);
   if (!filter_problem.empty()) {  // "<field>: ..." -> "--filter-<field with dashes>: ..."
     const size_t colon = filter_problem.find(':');
     std::string name = filter_problem.substr(0, colon);
     std::replace(name.begin(), name.end(), '_', '-');
-    usageError("--filter-" + name + filter_problem.substr(colon));
+    kCli.usageError("--filter-" + name + filter_problem.substr(colon));
   }
   try {
     tp::parsePrecision(args.precision);
   } catch (const std::exception& e) {
-    usageError(std::string("--") + e.what());
+    kCli.usageError(std::string("--") + e.what());
   }
   return args;
 }
@@ -267,7 +243,8 @@ int main(int argc, char** argv) {
   const Args args = parseArgs(argc, argv);
   try {
     const tp::Rig rig = tp::loadRig(args.rig);
-    if (!isDirectory(args.frames)) usageError("--frames: " + args.frames + " is not a directory");
+    if (!isDirectory(args.frames))
+      kCli.usageError("--frames: " + args.frames + " is not a directory");
 
     std::vector<std::map<std::string, std::string>> images(rig.cameras.size());
     std::set<std::string> ids_set;
@@ -278,7 +255,7 @@ int main(int argc, char** argv) {
     std::vector<std::string> ids(ids_set.begin(), ids_set.end());
     std::sort(ids.begin(), ids.end(), frameIdLess);
     if (ids.empty())
-      usageError("--frames: no <camera>/<frame>.{png,jpg} images under " + args.frames);
+      kCli.usageError("--frames: no <camera>/<frame>.{png,jpg} images under " + args.frames);
     if (args.limit >= 0 && static_cast<int>(ids.size()) > args.limit) ids.resize(args.limit);
 
     tp::PoseFile gt;
