@@ -67,15 +67,15 @@ class InstantGrouper {
     // offset behind the others only makes its views late, it never resets everyone.
     auto& newest = newest_.at(static_cast<size_t>(camera));
     // Just after a restart, views of the old timeline still in flight (other cameras, other
-    // hosts) are stale: dropped, not a second restart that would throw the new views away.
-    if (restarted_at_ && now - restarted_at_->second < options_.backwards_tolerance &&
-        stamp > restarted_at_->first + options_.backwards_tolerance) {
+    // hosts) are stale: dropped, not a second restart that would throw the new views away. Stale
+    // means near the old timeline's end; the new one (at any playback rate) is far below it.
+    if (restarted_at_ && now - restarted_at_->second < kStaleWindow &&
+        stamp > restarted_at_->first - options_.backwards_tolerance) {
       ++counters_.late;
       return Arrival::kLate;
     }
     if (newest && stamp + options_.backwards_tolerance < *newest) {
-      restart();
-      restarted_at_ = std::make_pair(stamp, now);
+      restart(now);
       if (restarted) *restarted = true;
     }
     if (!newest || stamp > *newest) newest = stamp;
@@ -109,7 +109,13 @@ class InstantGrouper {
     if (due != pending_.end()) flushThrough(due, out);
   }
 
-  void restart() {
+  // Time went back (a stamp here, or the caller's clock): forget the old timeline. Its views still
+  // in flight in the next kStaleWindow s are dropped as late.
+  void restart(double now) {
+    std::optional<double> old_end;
+    for (const auto& n : newest_)
+      if (n && (!old_end || *n > *old_end)) old_end = n;
+    if (old_end) restarted_at_ = std::make_pair(*old_end, now);
     pending_.clear();
     for (auto& n : newest_) n.reset();
     has_published_ = false;
@@ -149,7 +155,8 @@ class InstantGrouper {
   std::vector<double> last_heard_;
   std::map<double, Instant> pending_;
   std::vector<std::optional<double>> newest_;              // per camera
-  std::optional<std::pair<double, double>> restarted_at_;  // (first stamp, now) of the last restart
+  static constexpr double kStaleWindow = 0.5;              // s after a restart
+  std::optional<std::pair<double, double>> restarted_at_;  // (old timeline's end, now)
   bool heard_any_ = false, has_published_ = false;
   double last_published_ = 0;
   Counters counters_;

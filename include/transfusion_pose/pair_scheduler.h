@@ -49,17 +49,18 @@ class PairScheduler {
       std::lock_guard<std::mutex> lock(mutex_);
       const auto now = std::chrono::steady_clock::now();
       // Just after a restart, sets of the old timeline still in flight are stale: dropped, not
-      // a second restart that would throw the new timeline's sets away.
-      if (restarted_ && now - restart_time_ < std::chrono::duration<double>(options_.jump_back) &&
-          stamp > restart_stamp_ + options_.jump_back) {
+      // a second restart that would throw the new timeline's sets away. Stale means near the old
+      // timeline's end; the new one (at any playback rate) is far below it.
+      if (restarted_ && now - restart_time_ < std::chrono::duration<double>(kStaleWindow) &&
+          stamp > restart_stamp_ - options_.jump_back) {
         ++at(pair).counters.offered;
         ++at(pair).counters.dropped;
         return;
       }
       if (has_newest_ && stamp < newest_ - options_.jump_back) {
+        restart_stamp_ = newest_;  // the old timeline's end
         restart();
         restarted_ = true;
-        restart_stamp_ = stamp;
         restart_time_ = now;
       }
       if (!has_newest_ || stamp > newest_) newest_ = stamp;
@@ -228,6 +229,7 @@ class PairScheduler {
   bool has_instant_ = false, has_newest_ = false, stopped_ = false;
   double instant_ = 0, newest_ = 0;
   uint64_t restarts_ = 0;
+  static constexpr double kStaleWindow = 0.5;  // s after a restart
   bool restarted_ = false;
   double restart_stamp_ = 0;
   std::chrono::steady_clock::time_point restart_time_;

@@ -7,6 +7,7 @@
 // view (the partner's comes from its own pair). Not thread-safe.
 #pragma once
 
+#include <chrono>
 #include <utility>
 #include <vector>
 
@@ -40,8 +41,9 @@ class StandInPairs {
   double timeout_;
   std::vector<double> last_;
   std::vector<bool> heard_;
-  bool any_ = false;
-  double newest_ = 0;
+  bool any_ = false, restarted_ = false;
+  double newest_ = 0, old_end_ = 0;
+  std::chrono::steady_clock::time_point restart_time_;
 };
 
 }  // namespace transfusion_pose

@@ -1,6 +1,7 @@
 #include "transfusion_pose/stand_in_pairs.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -28,9 +29,18 @@ StandInPairs::StandInPairs(const Rig& rig, std::vector<std::pair<int, int>> pair
 
 void StandInPairs::heard(int camera, double stamp) {
   if (camera < 0 || static_cast<size_t>(camera) >= last_.size()) return;
+  const auto now = std::chrono::steady_clock::now();
+  // Just after time went back, images of the old timeline still in flight are stale: they would
+  // make every camera of the new one look silent.
+  if (restarted_ && now - restart_time_ < std::chrono::milliseconds(500) &&
+      stamp > old_end_ - timeout_)
+    return;
   if (any_ && stamp < newest_ - timeout_) {
     heard_.assign(heard_.size(), false);  // time went back: start over
     any_ = false;
+    restarted_ = true;
+    old_end_ = newest_;
+    restart_time_ = now;
   }
   if (!any_ || stamp > newest_) newest_ = stamp;
   any_ = true;

@@ -219,7 +219,7 @@ void TriangulationNodelet::onTimer() {
   const ros::Time now_ros = ros::Time::now();
   if (!last_now_.isZero() &&
       now_ros.toSec() + params_.grouping.backwards_tolerance < last_now_.toSec()) {
-    grouper_->restart();
+    grouper_->restart(ros::WallTime::now().toSec());
     reset("ROS time jumped back from " + std::to_string(last_now_.toSec()) + " to " +
           std::to_string(now_ros.toSec()) + " s");
   }

@@ -136,3 +136,33 @@ TEST(InstantGrouper, OldViewsInFlightAfterALoopDoNotRestartAgain) {
   EXPECT_DOUBLE_EQ(out[1].stamp, 100.0);
   EXPECT_EQ(out[1].count, 2);
 }
+
+TEST(InstantGrouper, AFastReplaysNewTimelineIsNotMistakenForStaleViews) {
+  // A bag looped at 3x: 0.15 s after the loop the new stamps are already 0.45 s on.
+  Grouper g(2, {});
+  Instants out;
+  g.add(0, 105.8, 1, 0.0, &out);
+  g.add(1, 105.8, 2, 0.0, &out);
+  g.add(0, 100.0, 3, 0.05, &out);
+  g.add(1, 100.0, 4, 0.06, &out);
+  g.add(0, 102.0, 5, 0.2, &out);
+  g.add(1, 102.0, 6, 0.21, &out);
+  EXPECT_EQ(g.counters().late, 0u);
+  ASSERT_EQ(out.size(), 3u);
+  EXPECT_DOUBLE_EQ(out[2].stamp, 102.0);
+}
+
+TEST(InstantGrouper, ARestartByTheCallersClockAlsoDropsTheOldTimelinesViews) {
+  // The triangulation nodelet restarts when ROS time jumps back, before any new view: old views
+  // still in flight must not come out after that as skeletons of the old timeline.
+  Grouper g(2, {});
+  Instants out;
+  g.add(0, 105.6, 1, 0.0, &out);
+  g.add(1, 105.6, 2, 0.0, &out);
+  g.restart(0.10);
+  EXPECT_EQ(g.add(0, 105.8, 3, 0.12, &out), Grouper::Arrival::kLate);
+  g.add(0, 100.0, 4, 0.2, &out);
+  g.add(1, 100.0, 5, 0.2, &out);
+  ASSERT_EQ(out.size(), 2u);
+  EXPECT_DOUBLE_EQ(out[1].stamp, 100.0);
+}

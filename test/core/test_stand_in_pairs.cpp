@@ -87,3 +87,14 @@ TEST(StandInPairs, RejectsBadArguments) {
   EXPECT_THROW(StandInPairs(s.rig, {{0, 9}}, 1.0), std::invalid_argument);
   EXPECT_THROW(StandInPairs(s.rig, {{1, 1}}, 1.0), std::invalid_argument);
 }
+
+TEST(StandInPairs, OldImagesInFlightAfterALoopDoNotMakeTheNewOnesSilent) {
+  S9 s;
+  StandInPairs plan(s.rig, s.pairs, 1.0);
+  for (int c : {s.c1, s.c2, s.c3, s.c4}) plan.heard(c, 1005.8);
+  plan.heard(s.c1, 1000.0);  // the loop
+  plan.heard(s.c2, 1005.9);  // cam2's last old image, still in flight
+  for (int c : {s.c2, s.c3, s.c4}) plan.heard(c, 1000.0);
+  for (int c : {s.c1, s.c2, s.c3, s.c4}) EXPECT_TRUE(plan.alive(c));
+  EXPECT_TRUE(plan.plan().empty());
+}

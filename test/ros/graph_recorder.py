@@ -227,3 +227,14 @@ def keypoint_inputs(rig, recorder, infos, queue_size=10):
     time.sleep(1.0)
     return pubs
 
+
+
+def triangulation_test_inputs(queue_size=10):
+    """For a rostest of the triangulation nodelet alone (~rig, ~bag): (rig, recorder, the bag's
+    ground-truth skeletons, {camera: Keypoints2D publisher}), every input connected."""
+    from transfusion_pose.rig import load_rig
+    rig_path = rospy.get_param("~rig")
+    rig = load_rig(rig_path)
+    recorder = GraphRecorder(rig_path)
+    truth, infos = truth_and_camera_infos(rospy.get_param("~bag"), rig)
+    return rig, recorder, truth, keypoint_inputs(rig, recorder, infos, queue_size)

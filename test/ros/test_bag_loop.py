@@ -40,6 +40,9 @@ class BagLoop(unittest.TestCase):
         jumps = self.jumps()
         self.assertGreaterEqual(len(jumps), LOOPS, f"only {len(jumps)} loops seen")
         bounds = jumps + [len(self.skeletons)]
+        rospy.loginfo("bag_loop: skeletons per loop %s; triangulation %s; pairs %s",
+                      [b - a for a, b in zip(bounds, bounds[1:])],
+                      self.rec.triangulation_diagnostics(), self.rec.pair_diagnostics())
         for a, b in zip(bounds, bounds[1:]):
             self.assertGreaterEqual(b - a, 3, f"loop starting at skeleton {a} wedged")
 

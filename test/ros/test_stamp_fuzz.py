@@ -14,10 +14,8 @@ import rospy
 import rostest
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_recorder import (GraphRecorder, keypoint_inputs, keypoints_message,  # noqa: E402
-                            truth_and_camera_infos)
+from graph_recorder import (keypoints_message, triangulation_test_inputs)  # noqa: E402
 
-from transfusion_pose.rig import load_rig  # noqa: E402
 
 GOOD_FRAMES = 10
 FUZZED = ("cam1", "cam2")
@@ -35,11 +33,7 @@ def hostile_stamps(now):
 class StampFuzz(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
-        rig_path = rospy.get_param("~rig")
-        cls.rig = load_rig(rig_path)
-        cls.rec = GraphRecorder(rig_path)
-        truth, infos = truth_and_camera_infos(rospy.get_param("~bag"), cls.rig)
-        pubs = keypoint_inputs(cls.rig, cls.rec, infos, queue_size=50)
+        cls.rig, cls.rec, truth, pubs = triangulation_test_inputs(queue_size=50)
         cams = {c.name: c for c in cls.rig.cameras}
         for stamp in hostile_stamps(rospy.Time.now()):
             for name in FUZZED:

@@ -17,11 +17,9 @@ import rostest
 from rosgraph_msgs.msg import Log
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_recorder import (GraphRecorder, keypoint_inputs, keypoints_message,  # noqa: E402
-                            truth_and_camera_infos)
+from graph_recorder import (keypoints_message, triangulation_test_inputs)  # noqa: E402
 
 from transfusion_pose.msg import Skeleton3D  # noqa: E402
-from transfusion_pose.rig import load_rig  # noqa: E402
 
 PERIOD = 0.2          # s between instants (the bag's 5 Hz)
 LOST_WRIST = 12       # instant without the left wrist in every view
@@ -33,11 +31,7 @@ LWRI = 13
 class TemporalFilter(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
-        rig_path = rospy.get_param("~rig")
-        cls.rig = load_rig(rig_path)
-        cls.rec = GraphRecorder(rig_path)
-        truth, infos = truth_and_camera_infos(rospy.get_param("~bag"), cls.rig)
-        pubs = keypoint_inputs(cls.rig, cls.rec, infos)
+        cls.rig, cls.rec, truth, pubs = triangulation_test_inputs()
         start = rospy.Time.now()
         cls.truth, cls.order = {}, []  # stamp ns -> (17, 3); stamps in sending order
         plan = [(start + rospy.Duration(i * PERIOD), truth[i]) for i in range(len(truth))]

@@ -14,10 +14,8 @@ import rospy
 import rostest
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_recorder import (GraphRecorder, has_root, keypoint_inputs,  # noqa: E402
-                            keypoints_message, truth_and_camera_infos)
+from graph_recorder import (has_root, keypoints_message, triangulation_test_inputs)  # noqa: E402
 
-from transfusion_pose.rig import load_rig  # noqa: E402
 
 FRAMES = 15
 SILENT = "cam4"
@@ -26,11 +24,7 @@ SILENT = "cam4"
 class TriangulationAccuracy(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
-        rig_path = rospy.get_param("~rig")
-        cls.rig = load_rig(rig_path)
-        cls.rec = GraphRecorder(rig_path)
-        truth, infos = truth_and_camera_infos(rospy.get_param("~bag"), cls.rig)
-        kp_pubs = keypoint_inputs(cls.rig, cls.rec, infos)
+        cls.rig, cls.rec, truth, kp_pubs = triangulation_test_inputs()
         cls.truth = {}   # stamp ns -> (17, 3)
         cls.sent = {}    # stamp ns -> wall time published
         cls.silent = set()
