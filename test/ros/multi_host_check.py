@@ -162,8 +162,12 @@ def main():
     expected = args.rate * (end - start)
     check(len(views2) >= 0.5 * expected,
           f"phase 2: {len(views2)} skeletons for {expected:.0f} published instants (>= 50 %)")
-    check(views2 and max(views2) == 2 and min(views2) == 2,
-          f"phase 2: every skeleton from the remaining pair's 2 views ({phase2['views_histogram']})")
+    # 2 views each, but an instant the person localiser found empty (its keypoints all invalid,
+    # published without joints on purpose) counts 0: at most a few of those.
+    with_joints = [v for v in views2 if v > 0]
+    check(with_joints and max(with_joints) == 2 and min(with_joints) == 2 and
+          len(with_joints) >= 0.9 * len(views2),
+          f"phase 2: the skeletons from the remaining pair's 2 views ({phase2['views_histogram']})")
     silent = {c: len(keypoints2[c]) for c in args.kill_cameras}
     check(not any(silent.values()), f"phase 2: no keypoints of the dead host's cameras {silent}")
     print("multi_host_check: " + ("PASSED" if not failures else f"{len(failures)} FAILED"),
