@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import rosbag
 from cv_bridge import CvBridge
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from sensor_msgs.msg import CompressedImage
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from graph_recorder import load_rig_cameras  # noqa: E402
@@ -89,14 +89,9 @@ def report_sizes(frames, qualities, rates):
 
 def publish(frames, cameras, rate, quality, duration):
     import rospy
+    from graph_recorder import camera_publishers
     bridge = CvBridge()
-    pubs = {}
-    for c in cameras:
-        n = c["name"]
-        pubs[("image", n)] = rospy.Publisher(c["image_topic"], Image, queue_size=2)
-        pubs[("jpeg", n)] = rospy.Publisher(c["image_topic"] + "/compressed", CompressedImage,
-                                            queue_size=2)
-        pubs[("info", n)] = rospy.Publisher(c["camera_info_topic"], CameraInfo, queue_size=2)
+    pubs = camera_publishers(cameras)
     encoded = [{n: jpeg(bridge, image, quality) for n, (image, _) in f.items()} for f in frames]
     rospy.loginfo("frame_publisher: %d frames of %d cameras at %.1f Hz, JPEG quality %d",
                   len(frames), len(cameras), rate, quality)

@@ -238,3 +238,18 @@ def triangulation_test_inputs(queue_size=10):
     recorder = GraphRecorder(rig_path)
     truth, infos = truth_and_camera_infos(rospy.get_param("~bag"), rig)
     return rig, recorder, truth, keypoint_inputs(rig, recorder, infos, queue_size)
+
+
+def camera_publishers(cameras, queue_size=2):
+    """{(kind, camera name): rospy.Publisher} for each camera dict of a rig file: "image" (raw on
+    image_topic), "jpeg" (sensor_msgs/CompressedImage on <image_topic>/compressed) and "info"."""
+    from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+    pubs = {}
+    for c in cameras:
+        n = c["name"]
+        pubs[("image", n)] = rospy.Publisher(c["image_topic"], Image, queue_size=queue_size)
+        pubs[("jpeg", n)] = rospy.Publisher(c["image_topic"] + "/compressed", CompressedImage,
+                                            queue_size=queue_size)
+        pubs[("info", n)] = rospy.Publisher(c["camera_info_topic"], CameraInfo,
+                                            queue_size=queue_size)
+    return pubs

@@ -18,10 +18,10 @@ import rostest
 from cv_bridge import CvBridge
 from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Log
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image, RegionOfInterest
+from sensor_msgs.msg import CompressedImage, RegionOfInterest
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_recorder import load_rig_cameras, wait_for_connections  # noqa: E402
+from graph_recorder import camera_publishers, load_rig_cameras, wait_for_connections  # noqa: E402
 
 from transfusion_pose.msg import Keypoints2D  # noqa: E402
 
@@ -64,13 +64,9 @@ class CompressedInput(unittest.TestCase):
                 frames.setdefault(stamp, {})[(kind, name)] = msg
         ordered = [frames[k] for k in sorted(frames) if len(frames[k]) == 3 * len(cameras)]
         bridge = CvBridge()
-        pubs = {}
+        pubs = camera_publishers(cameras)
         for c in cameras:
             n = c["name"]
-            pubs[("image", n)] = rospy.Publisher(c["image_topic"], Image, queue_size=2)
-            pubs[("jpeg", n)] = rospy.Publisher(c["image_topic"] + "/compressed", CompressedImage,
-                                                queue_size=2)
-            pubs[("info", n)] = rospy.Publisher(c["camera_info_topic"], CameraInfo, queue_size=2)
             pubs[("roi", n)] = rospy.Publisher(f"/{n}/roi", RegionOfInterest, queue_size=1)
             pubs[("raw_roi", n)] = rospy.Publisher(f"/raw/{n}/roi", RegionOfInterest, queue_size=1)
         deadline = time.time() + 90
