@@ -9,6 +9,7 @@
 // cameras are dead or unsynchronised only loses its own turns, never blocks the others.
 #pragma once
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
@@ -25,7 +26,7 @@ namespace transfusion_pose {
 struct PairSchedulerOptions {
   int history = 3;              // sets kept per pair while the worker is busy
   double same_instant = 0.005;  // s: stamps this close are one instant (triangulation's rule)
-  double jump_back = 1.0;       // s: a stamp this far behind the newest one restarts (bag loop)
+  double jump_back = 1.0;  // s: a pair's stamp this far behind its own newest restarts (bag loop)
 };
 
 template <typename Set>
@@ -57,15 +58,20 @@ class PairScheduler {
         ++at(pair).counters.dropped;
         return;
       }
-      if (has_newest_ && stamp < newest_ - options_.jump_back) {
-        restart_stamp_ = newest_;  // the old timeline's end
+      // Time went back when a pair's own stamps do: a pair whose cameras' clock is off (ahead or
+      // behind the others) never restarts everyone on every set.
+      PairState& own = at(pair);
+      if (own.has_newest && stamp < own.newest - options_.jump_back) {
+        restart_stamp_ = own.newest;
+        for (const PairState& q : pairs_)  // the old timeline's end
+          if (q.has_newest) restart_stamp_ = std::max(restart_stamp_, q.newest);
         restart();
         restarted_ = true;
         restart_time_ = now;
       }
-      if (!has_newest_ || stamp > newest_) newest_ = stamp;
-      has_newest_ = true;
-      PairState& p = at(pair);
+      if (!own.has_newest || stamp > own.newest) own.newest = stamp;
+      own.has_newest = true;
+      PairState& p = own;
       ++p.counters.offered;
       p.queue.emplace_back(stamp, std::move(set));
       // Out-of-order offers (approximate sync across pairs) are rare: keep the queue sorted.
@@ -123,8 +129,9 @@ class PairScheduler {
   struct PairState {
     std::deque<std::pair<double, Set>> queue;  // ascending stamps
     bool served = false;                       // at the current instant
-    bool has_last = false;
-    double last = 0;  // stamp last served: older sets are stale
+    bool has_last = false, has_newest = false;
+    double last = 0;    // stamp last served: older sets are stale
+    double newest = 0;  // newest stamp offered
     Counters counters;
   };
 
@@ -155,9 +162,9 @@ class PairScheduler {
       p.counters.dropped += p.queue.size();
       p.queue.clear();
       p.served = false;
-      p.has_last = false;
+      p.has_last = p.has_newest = false;
     }
-    has_instant_ = has_newest_ = false;
+    has_instant_ = false;
     ++restarts_;
   }
   // Index in p.queue of the set at instant t, or -1; drops what is older (never served now).
@@ -189,7 +196,14 @@ class PairScheduler {
         const size_t i = (next_ + k) % n;
         PairState& p = pairs_[i];
         if (p.served || p.queue.empty()) continue;
-        if (holdAt(p, instant_) == 0) return serve(i, set, stamp, pair);
+        // Sets a little older than the instant are stale on the same clock; a pair whose clock
+        // is off by more than jump_back keeps its queue for its own turn.
+        while (!p.queue.empty() && p.queue.front().first < instant_ &&
+               !same(p.queue.front().first, instant_) &&
+               p.queue.front().first > instant_ - options_.jump_back)
+          dropFront(p);
+        if (!p.queue.empty() && same(p.queue.front().first, instant_))
+          return serve(i, set, stamp, pair);
       }
     // A new instant, from the next pair in turn that has anything.
     for (size_t k = 0; k < n; ++k) {
@@ -226,8 +240,8 @@ class PairScheduler {
   std::condition_variable cv_;
   std::vector<PairState> pairs_;
   size_t next_ = 0;
-  bool has_instant_ = false, has_newest_ = false, stopped_ = false;
-  double instant_ = 0, newest_ = 0;
+  bool has_instant_ = false, stopped_ = false;
+  double instant_ = 0;
   uint64_t restarts_ = 0;
   static constexpr double kStaleWindow = 0.5;  // s after a restart
   bool restarted_ = false;

@@ -205,3 +205,17 @@ TEST(PairScheduler, OldSetsInFlightAfterALoopDoNotRestartAgain) {
   EXPECT_EQ(first.first + second.first, 1);
   expectBalanced(s, 2);
 }
+
+TEST(PairScheduler, APairWhoseClockIsAheadDoesNotRestartTheOthers) {
+  // Pair 1's cameras stamp 100 s ahead (a host with a wrong clock): both keep being served.
+  Scheduler s(2);
+  for (int k = 0; k < 5; ++k) {
+    offer(s, 0, 1000 + 100 * k);
+    offer(s, 1, 101000 + 100 * k);
+    EXPECT_NE(takeNow(s).first, -1);
+    EXPECT_NE(takeNow(s).first, -1);
+  }
+  EXPECT_EQ(s.restarts(), 0u);
+  EXPECT_EQ(s.counters(0).taken, 5u);
+  EXPECT_EQ(s.counters(1).taken, 5u);
+}
