@@ -72,7 +72,7 @@ def main():
         rospy.logfatal("play_when_ready: the graph is not up after %.0f s (missing %s); not playing %s",
                        timeout, ", ".join(missing), bag)
         return 1
-    time.sleep(0.5)  # subscribers listed by the master connect a moment later
+    time.sleep(2.0)  # subscribers listed by the master connect a moment later (0.5 s lost frames)
     rospy.loginfo("play_when_ready: graph ready after %.1f s; playing %s", time.time() - t0, bag)
     player = subprocess.Popen(["rosbag", "play", "--clock"] + play_args + [bag])
     while player.poll() is None and not rospy.is_shutdown():
