@@ -127,7 +127,6 @@ class InstantGrouper {
   }
   size_t pending() const { return pending_.size(); }
   const Counters& counters() const { return counters_; }
-  const InstantGrouperOptions& options() const { return options_; }
 
  private:
   using Iterator = typename std::map<double, Instant>::iterator;

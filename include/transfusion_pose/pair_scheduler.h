@@ -106,12 +106,6 @@ class PairScheduler {
     cv_.notify_all();
   }
 
-  // Forget queues and instants (time jumped, e.g. a new bag); counters stay.
-  void reset() {
-    std::lock_guard<std::mutex> lock(mutex_);
-    restart();
-  }
-
   Counters counters(int pair) const {
     std::lock_guard<std::mutex> lock(mutex_);
     return pairs_.at(static_cast<size_t>(pair)).counters;

@@ -67,8 +67,6 @@ class StartGuard {
     return false;
   }
 
-  bool failed() const { return !reason_.empty(); }
-
  private:
   std::string reason_;
   std::unique_ptr<diagnostic_updater::Updater> updater_;
