@@ -92,7 +92,10 @@ int distortionCount(const std::string& model) {
 }
 
 CameraIntrinsics parseIntrinsics(const YAML::Node& node, const Context& ctx) {
-  if (!node.IsMap()) ctx.fail("intrinsics", "expected a mapping or a file path");
+  if (!node.IsMap())
+    ctx.fail("intrinsics",
+             "not a calibration mapping (camera_calibration_parsers keys image_width, "
+             "camera_matrix, distortion_model, ...) nor a file path");
   CameraIntrinsics in;
   in.width = integer(child(node, "", "image_width", ctx), "image_width", ctx);
   in.height = integer(child(node, "", "image_height", ctx), "image_height", ctx);
@@ -119,6 +122,12 @@ CameraIntrinsics parseIntrinsics(const YAML::Node& node, const Context& ctx) {
          << RigLimits::kMaxFocalPx << " px)";
     ctx.fail("camera_matrix", what.str());
   }
+  // The crops, GPE rays and cv::undistortPoints all assume square pixel axes.
+  if (std::abs(in.K(0, 1)) > 1e-9) {
+    std::ostringstream what;
+    what << "skew K[0][1] = " << in.K(0, 1) << " is not supported (must be 0)";
+    ctx.fail("camera_matrix", what.str());
+  }
 
   const YAML::Node model = child(node, "", "distortion_model", ctx);
   if (!model.IsScalar()) ctx.fail("distortion_model", "expected a string");
@@ -142,6 +151,10 @@ CameraIntrinsics parseIntrinsics(const YAML::Node& node, const Context& ctx) {
 }
 
 YAML::Node loadYaml(const std::string& path, const Context& ctx) {
+  std::error_code ec;
+  // yaml-cpp reads a directory as an empty stream and fails with basic_filebuf::underflow.
+  if (std::filesystem::is_directory(path, ec))
+    throw RigError(ctx.where + ": is a directory, not a file");
   try {
     return YAML::LoadFile(path);
   } catch (const YAML::BadFile&) {

@@ -68,17 +68,21 @@ inline bool useBuiltInDecoder(const image_transport::ImageTransport& it,
       (compressed ? "; compressed_decoder:=auto or opencv decodes it built in" : ""));
 }
 
+// Two, not one: the camera callbacks of a pair share the nodelet's queue thread, so a one-deep
+// queue lost one camera's frame of an instant whenever a callback stalled.
+constexpr uint32_t kCameraQueue = 2;
+
 class ImageInput : public message_filters::SimpleFilter<sensor_msgs::Image> {
  public:
   void subscribe(image_transport::ImageTransport& it, ros::NodeHandle& nh, const std::string& topic,
                  const std::string& transport, bool built_in, const ros::NodeHandle& pnh) {
     topic_ = nh.resolveName(topic);
     if (built_in) {
-      compressed_ = nh.subscribe<sensor_msgs::CompressedImage>(topic + "/compressed", 1,
+      compressed_ = nh.subscribe<sensor_msgs::CompressedImage>(topic + "/compressed", kCameraQueue,
                                                                &ImageInput::onCompressed, this);
       return;
     }
-    plugin_.subscribe(it, topic, 1, image_transport::TransportHints(transport, {}, pnh));
+    plugin_.subscribe(it, topic, kCameraQueue, image_transport::TransportHints(transport, {}, pnh));
     plugin_.registerCallback(
         [this](const sensor_msgs::ImageConstPtr& image) { this->signalMessage(image); });
   }

@@ -20,7 +20,7 @@ void PairInput::subscribe(image_transport::ImageTransport& it, ros::NodeHandle& 
   for (int v = 0; v < 2; ++v) {
     image_sub_[v].subscribe(it, nh, camera[v].image_topic, params.image_transport,
                             params.built_in_decoder, pnh);
-    info_sub_[v].subscribe(nh, camera[v].camera_info_topic, 1);
+    info_sub_[v].subscribe(nh, camera[v].camera_info_topic, kCameraQueue);
     image_sub_[v].registerCallback([this, v, on_image](const sensor_msgs::ImageConstPtr& image) {
       ++received[2 * v];
       on_image(cam[v], *image);

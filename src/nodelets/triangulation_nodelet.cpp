@@ -39,7 +39,7 @@ class TriangulationNodelet : public nodelet::Nodelet {
     ros::Subscriber keypoints_sub, info_sub;
     sensor_msgs::CameraInfoConstPtr info;  // latest usable one
     bool info_warned = false;
-    uint64_t received = 0, rejected = 0;
+    uint64_t received = 0, rejected = 0, off_clock = 0;
   };
   using Grouper = InstantGrouper<Keypoints2DConstPtr>;
 
@@ -205,8 +205,13 @@ void TriangulationNodelet::onKeypoints(size_t c, const Keypoints2DConstPtr& msg)
   // Stamps as seconds (double): ros::Time arithmetic throws near 0 and the 32-bit end.
   std::vector<Grouper::Instant> due;
   bool restarted = false;
-  grouper_->add(static_cast<int>(c), msg->header.stamp.toSec(), msg, ros::WallTime::now().toSec(),
-                &due, &restarted);
+  const double now = ros::WallTime::now().toSec();
+  const bool was_off = grouper_->offClock(static_cast<int>(c), now);
+  const auto arrival =
+      grouper_->add(static_cast<int>(c), msg->header.stamp.toSec(), msg, now, &due, &restarted);
+  if (arrival == Grouper::Arrival::kOffClock && ++camera.off_clock && !was_off)
+    NODELET_WARN("%s: stamp %.3f s is ahead of the other cameras' clocks; ignored until it agrees",
+                 camera.keypoints_topic.c_str(), msg->header.stamp.toSec());  // once an episode
   if (restarted)
     reset("stamps went back to " + std::to_string(msg->header.stamp.toSec()) + " s on " +
           camera.keypoints_topic + " (bag loop?)");
@@ -325,6 +330,7 @@ void TriangulationNodelet::diagnose(diagnostic_updater::DiagnosticStatusWrapper&
   for (const auto& camera : cameras_) {
     status.add("keypoints received " + camera->rig.name, camera->received);
     status.add("keypoints rejected " + camera->rig.name, camera->rejected);
+    status.add("keypoints off clock " + camera->rig.name, camera->off_clock);
     status.add("missing TF " + camera->rig.name, poses_->missing(camera->rig_index));
   }
   status.add("skeletons published (all views)", published_complete_);
@@ -332,6 +338,7 @@ void TriangulationNodelet::diagnose(diagnostic_updater::DiagnosticStatusWrapper&
   status.add("skeletons with a root", valid_skeletons_);
   status.add("stamps dropped (too few views)", dropped_few_views_ + g.dropped_few_views);
   status.add("late keypoints", g.late);
+  status.add("wait for views ms", grouper_->wait() * 1e3);
   status.add("resets (time went back)", resets_);
   status.add("callback errors", callback_errors_.load());
   status.add("own TF frames ignored", tf_listener_ ? tf_listener_->ignoredOwnFrames() : 0);

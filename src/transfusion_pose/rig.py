@@ -126,7 +126,9 @@ def _matrix(mapping, key, rows, cols, where, cols_options=None):
 def parse_intrinsics(data, where, name="cam"):
     """(width, height, K, D, model) from a camera_calibration_parsers mapping."""
     if not isinstance(data, dict):
-        raise where.error("intrinsics", f"expected a mapping, got {type(data).__name__}")
+        raise where.error("intrinsics", f"not a calibration mapping (camera_calibration_parsers "
+                                        f"keys image_width, camera_matrix, ...), got "
+                                        f"{type(data).__name__}")
     width = _require(data, "image_width", where, int)
     height = _require(data, "image_height", where, int)
     if width <= 0 or height <= 0:
@@ -143,6 +145,8 @@ def parse_intrinsics(data, where, name="cam"):
                                            f"{MAX_FOCAL_PX:g} px)")
     if K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
         raise where.error("camera_matrix", "last row must be [0, 0, 1]")
+    if abs(K[0, 1]) > 1e-9:  # the crops, GPE rays and cv2.undistortPoints assume no skew
+        raise where.error("camera_matrix", f"skew K[0][1] = {K[0, 1]:g} is not supported (must be 0)")
     model = _require(data, "distortion_model", where, str)
     if model not in DISTORTION_SIZES:
         raise where.error("distortion_model",

@@ -212,6 +212,18 @@ def truth_and_camera_infos(bag_path, rig):
     return truth, infos
 
 
+def bag_input_stamps(bag_path, cameras):
+    """camera name -> the set of its camera_info stamps (ns) in the bag: what the graph was given,
+    whether or not the recorder's own subscription had connected by then."""
+    import rosbag
+    by_topic = {c["camera_info_topic"]: c["name"] for c in cameras}
+    stamps = {name: set() for name in by_topic.values()}
+    with rosbag.Bag(bag_path) as bag:
+        for topic, msg, _ in bag.read_messages(topics=list(by_topic)):
+            stamps[by_topic[topic]].add(msg.header.stamp.to_nsec())
+    return stamps
+
+
 def keypoint_inputs(rig, recorder, infos, queue_size=10):
     """For a triangulation nodelet running alone: waits for it, publishes (latched) every
     camera's CameraInfo, and returns {camera: Keypoints2D publisher}, all connected."""

@@ -14,7 +14,7 @@ import rospy
 import rostest
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_recorder import GraphRecorder, has_root, is_delete_all  # noqa: E402
+from graph_recorder import GraphRecorder, bag_input_stamps, has_root, is_delete_all  # noqa: E402
 
 JOINT_FRAMES = ["r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle", "torso", "neck",
                 "nose", "head", "l_shoulder", "l_elbow", "l_wrist", "r_shoulder", "r_elbow",
@@ -32,7 +32,8 @@ class FullGraph(unittest.TestCase):
         cls.body_id = rospy.get_param("~body_id", "b0001")
 
     def test_keypoints_per_camera_with_input_stamps(self):
-        inputs = self.rec.input_stamps()
+        # The bag's stamps: on a loaded machine the recorder connected after the first frames.
+        inputs = bag_input_stamps(rospy.get_param("~bag"), self.rec.cameras)
         for name, msgs in self.rec.keypoints.items():
             self.assertGreaterEqual(len(msgs), 3, f"{name}: too few Keypoints2D")
             for _, msg in msgs:

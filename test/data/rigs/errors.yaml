@@ -40,3 +40,7 @@ errors:
     {camera: left, key: distortion_coefficients, words: [implausible distortion]}
   absurd_image_size.yaml: {camera: left, key: image_width, words: [implausible image size]}
   absurd_translation.yaml: {camera: left, key: pose.translation, words: [implausible translation]}
+  skewed_camera_matrix.yaml: {camera: left, key: camera_matrix, words: [skew]}
+  intrinsics_directory.yaml: {camera: right, key: intrinsics, words: [calib, directory]}
+  intrinsics_text_file.yaml:
+    {camera: right, key: intrinsics, words: [not_calibration.txt, not a calibration mapping]}
