@@ -1,6 +1,6 @@
 #!/usr/bin/python3
-"""rostest: fast.bag at 30 Hz, faster than the network runs (about 2.5x overload with the test
-model on 2 cores). The pair nodelet drops stale sets (counted in its diagnostics) instead of
+"""rostest: fast.bag at 30 Hz (or faster, overload_fast.test), faster than the network runs; the
+overload (input instants per skeleton) is measured and logged. The pair nodelet drops stale sets (counted in its diagnostics) instead of
 queueing them, so the latency stays bounded, and its pairs process the same instants, so the
 skeletons keep the views of all four cameras."""
 import os
@@ -52,8 +52,11 @@ class Overload(unittest.TestCase):
         views = [max(msg.num_views) for msg in skeletons if len(msg.num_views)]
         self.assertGreaterEqual(len(views), 5)
         mean = sum(views) / len(views)
-        rospy.loginfo("overload: views per skeleton mean %.2f over %d skeletons (%s), in order %s",
-                      mean, len(views), {v: views.count(v) for v in sorted(set(views))}, views)
+        overload = len(self.rec.all_input_stamps()) / len(skeletons)
+        rospy.loginfo("overload %.1fx (input instants per skeleton): views per skeleton mean %.2f "
+                      "over %d skeletons (%s), in order %s", overload, mean, len(views),
+                      {v: views.count(v) for v in sorted(set(views))}, views)
+        self.assertGreater(overload, 1.5, "not overloaded: the test tests nothing")
         self.assertGreaterEqual(mean, 3.5, f"{views}")
 
 
