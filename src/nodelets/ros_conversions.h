@@ -128,6 +128,10 @@ inline std::string keypointsProblem(const Keypoints2D& msg) {
     return "expected " + std::to_string(kNumJoints) + " joints, got " + std::to_string(n);
   if (msg.y.size() != n || msg.confidence.size() != n || msg.valid.size() != n)
     return "x, y, confidence and valid differ in length";
+  for (size_t j = 0; j < n; ++j)  // a NaN would poison the DLT of every view of the instant
+    if (msg.valid[j] &&
+        !(std::isfinite(msg.x[j]) && std::isfinite(msg.y[j]) && std::isfinite(msg.confidence[j])))
+      return "joint " + std::to_string(j) + " is valid but not finite";
   if (!msg.joint_names.empty()) {
     if (msg.joint_names.size() != n) return "joint_names has the wrong length";
     for (size_t j = 0; j < n; ++j)

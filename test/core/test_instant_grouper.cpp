@@ -300,3 +300,19 @@ TEST(InstantGrouper, AfterEveryCameraWasSilentTheFirstInstantWaitsForAll) {
   ASSERT_EQ(out.size(), 1u);
   EXPECT_EQ(out[0].count, 2);
 }
+
+TEST(InstantGrouper, FrozenStampsAreLateNotNewInstants) {
+  // A driver whose stamp never advances: one instant, then every view is late (counted; the
+  // nodelet's diagnostics turn "keypoints arrive, no skeleton" into a stalled ERROR).
+  Grouper g(2, {});
+  Instants out;
+  for (int i = 0; i < 20; ++i) {
+    const double now = 0.1 * i;
+    g.add(0, 50.0, 0, now, &out);
+    g.add(1, 50.0, 1, now, &out);
+    g.poll(now + 0.05, &out);
+  }
+  EXPECT_EQ(out.size(), 1u);
+  EXPECT_EQ(g.counters().late, 38u);
+  EXPECT_EQ(g.counters().restarts, 0u);
+}

@@ -48,6 +48,9 @@ class StampFuzz(unittest.TestCase):
         broken = keypoints_message(cams["cam1"], truth[0], rospy.Time.now())
         broken.x = broken.x[:5]  # malformed: arrays of different lengths
         pubs["cam1"].publish(broken)
+        poisoned = keypoints_message(cams["cam2"], truth[0], rospy.Time.now())
+        poisoned.x = [float("nan")] + list(poisoned.x[1:])  # a valid joint that is not finite
+        pubs["cam2"].publish(poisoned)
         time.sleep(1.5)  # fuzzed groups flushed, a reset after the huge stamps
         cls.good = {}
         rate = rospy.Rate(5)
@@ -100,7 +103,7 @@ class StampFuzz(unittest.TestCase):
         diag = self.rec.triangulation_diagnostics()
         self.assertTrue(diag, "no triangulation diagnostics: the manager is gone?")
         self.assertGreaterEqual(int(diag["keypoints rejected cam1"]), 2, f"{diag}")  # zero, malformed
-        self.assertGreaterEqual(int(diag["keypoints rejected cam2"]), 1, f"{diag}")
+        self.assertGreaterEqual(int(diag["keypoints rejected cam2"]), 2, f"{diag}")  # zero, NaN
         self.assertEqual(int(diag["callback errors"]), 0, f"{diag}")  # nothing even threw
 
     def test_manager_is_alive(self):
