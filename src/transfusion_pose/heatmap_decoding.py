@@ -8,6 +8,25 @@ without the quarter-pixel refinement (TEST.POST_PROCESS false); `subpixel=True` 
 import numpy as np
 
 
+def heatmap_argmax(heatmaps):
+    """[..., C, h, w] numpy array or torch tensor -> (xy [..., C, 2] heatmap pixels of the first
+    maximum, as float; peak [..., C]). The one argmax rule of the package: decode_heatmaps below
+    and the training validation (crop pixels = HEATMAP_STRIDE * xy) both use it."""
+    w = heatmaps.shape[-1]
+    if not isinstance(heatmaps, np.ndarray) and hasattr(heatmaps, "flatten"):  # a torch tensor
+        import torch
+        flat = heatmaps.flatten(-2)
+        idx = flat.argmax(dim=-1)  # the first maximum (torch >= 1.7), like numpy's
+        peak = flat.gather(-1, idx[..., None])[..., 0]
+        xy = torch.stack([idx % w, torch.div(idx, w, rounding_mode="floor")], dim=-1).float()
+        return xy, peak
+    flat = np.asarray(heatmaps).reshape(*heatmaps.shape[:-2], -1)
+    idx = np.argmax(flat, axis=-1)  # numpy returns the first maximum, like the official
+    peak = np.take_along_axis(flat, idx[..., None], axis=-1)[..., 0]
+    xy = np.stack([idx % w, idx // w], axis=-1).astype(np.float64)
+    return xy, peak
+
+
 def _refine_quarter(hm, x, y):
     # Official POST_PROCESS: move 0.25 px toward the higher neighbour, interior peaks only.
     h, w = hm.shape
@@ -33,10 +52,8 @@ def decode_heatmaps(hm, crop, union_to_h36m, subpixel=False):
         raise ValueError(f"union_to_h36m: channel indices must lie in [0, {hm.shape[0]}), "
                          f"got {channels.tolist()}")
     _, h, w = hm.shape
-    selected = hm[channels].reshape(channels.size, -1)
-    idx = np.argmax(selected, axis=1)  # numpy returns the first maximum, like the official
-    conf = selected[np.arange(channels.size), idx].astype(np.float64)
-    xy = np.stack([idx % w, idx // w], axis=1).astype(np.float64)
+    xy, conf = heatmap_argmax(hm[channels])
+    conf = conf.astype(np.float64)
     if subpixel:
         for j, c in enumerate(channels):
             dx, dy = _refine_quarter(hm[c], int(xy[j, 0]), int(xy[j, 1]))

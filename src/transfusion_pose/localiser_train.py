@@ -88,7 +88,7 @@ class ViewCache:
 def augment(canvases, roots, scales, inside, rng):
     """Horizontal flips of the image part of the canvas (the root is a centre point: nothing to
     swap) and photometric jitter; -> (canvases, targets [N, S/4, S/4] float32)."""
-    from transfusion_pose.train import photometric_jitter
+    from transfusion_pose.train_data import photometric_jitter
     out = canvases.copy()
     targets = []
     for k in range(len(out)):

@@ -17,10 +17,11 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from transfusion_pose.targets import HEATMAP_STRIDE
+
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 TOKEN_STRIDE = 8
-HEATMAP_STRIDE = 4
 GPE_MODES = ("geometry", "none")
 ATTENTION_MODES = ("mha", "per_head")
 BN_MOMENTUM = 0.1

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from transfusion_pose import checkpoints, engine, train_data
 from transfusion_pose import train as train_mod
 from transfusion_pose.camera_model import CameraModel
 from transfusion_pose.crop import Crop
@@ -201,13 +202,13 @@ TINY = ["--image-size", "32", "--d-model", "32", "--heads", "2", "--layers", "1"
 
 
 def test_tiny_training_runs_and_resumes(tmp_path, monkeypatch):
-    monkeypatch.setattr(train_mod, "make_sampler", lambda seed, size, **kw: StubSampler(seed, size))
+    monkeypatch.setattr(train_data, "make_sampler", lambda seed, size, **kw: StubSampler(seed, size))
     out = str(tmp_path / "run")
     args = TINY + ["--out", out, "--steps", "2", "--ckpt-every", "1", "--val-every", "2",
                    "--cache-dir", str(tmp_path)]
     cache = tmp_path / "samples_seed0_32_j0.1_0.05"
     assert train_mod.main(args) == 0
-    ckpts = train_mod.checkpoint_paths(os.path.join(out, "checkpoints"))
+    ckpts = checkpoints.checkpoint_paths(os.path.join(out, "checkpoints"))
     assert [os.path.basename(p) for p in ckpts] == ["step_0000001.pt", "step_0000002.pt"]
     rows = list(csv.DictReader(open(os.path.join(out, "train.csv"))))
     assert [int(r["step"]) for r in rows] == [1, 2]
@@ -222,13 +223,13 @@ def test_tiny_training_runs_and_resumes(tmp_path, monkeypatch):
     assert provenance["val_pck"] == pytest.approx(float(val[0]["val_pck"]), abs=1e-5)
     assert len(list(cache.glob("*/*.npz"))) == 4  # 2 steps x 2 pairs rendered once, cached
 
-    ck = train_mod.load_checkpoint(ckpts[-1])
+    ck = checkpoints.load_checkpoint(ckpts[-1])
     assert ck["step"] == 2
     # resume to a larger budget: continues at step 2 with the saved weights, ends at 3
     assert train_mod.main(TINY + ["--out", out, "--steps", "3", "--ckpt-every", "1",
                                   "--val-every", "0", "--resume", "--cache-dir", str(tmp_path)]) == 0
     assert len(list(cache.glob("*/*.npz"))) == 6
-    ck3 = train_mod.load_checkpoint(train_mod.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
+    ck3 = checkpoints.load_checkpoint(checkpoints.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
     assert ck3["step"] == 3
     key = next(iter(ck["optimizer"]["state"]))  # Adam step count of a trained parameter
     assert ck3["optimizer"]["state"][key]["step"] == ck["optimizer"]["state"][key]["step"] + 1
@@ -244,7 +245,7 @@ def test_tiny_training_runs_and_resumes(tmp_path, monkeypatch):
                                   "--cache-dir", str(tmp_path)]) == 0
     rows = list(csv.DictReader(open(os.path.join(out, "train.csv"))))
     assert [float(r["lr"]) for r in rows[3:]] == pytest.approx([3e-4, 3e-5])
-    ck5 = train_mod.load_checkpoint(train_mod.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
+    ck5 = checkpoints.load_checkpoint(checkpoints.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
     assert ck5["scheduler"]["base_lrs"] == pytest.approx([3e-4])
 
 
@@ -255,7 +256,7 @@ def test_training_decreases_loss_on_a_fixed_batch():
     model = TransFusion(cfg)
     sampler = StubSampler(3, 32)
     sup = supervised_channels()
-    batch = train_mod.collate([train_mod.make_example(train_mod.sample_views(sampler.sample(i)), 32,
+    batch = train_data.collate([train_data.make_example(train_data.sample_views(sampler.sample(i)), 32,
                                                       "pair", sup) for i in range(2)])
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     field = symmetric_epipolar_target(batch["rays_world"][:, 0], batch["centres"][:, 0],
@@ -273,8 +274,8 @@ def test_training_decreases_loss_on_a_fixed_batch():
 
 def test_make_example_geometry():
     sampler = StubSampler(5, 32)
-    views = train_mod.sample_views(sampler.sample(0))
-    ex = train_mod.make_example(views, 32, "pair", supervised_channels())
+    views = train_data.sample_views(sampler.sample(0))
+    ex = train_data.make_example(views, 32, "pair", supervised_channels())
     assert ex.images.shape == (2, 3, 32, 32) and ex.rays.shape == (2, 16, 3)
     assert np.allclose(np.linalg.norm(ex.rays, axis=-1), 1, atol=1e-5)
     # pair-frame rays are a rotation of the world rays: same pairwise angles
@@ -286,9 +287,9 @@ def test_make_example_geometry():
 
 def test_sample_cache_round_trip(tmp_path):
     sampler = StubSampler(7, 32)
-    cache = train_mod.SampleCache(str(tmp_path), sampler)
+    cache = train_data.SampleCache(str(tmp_path), sampler)
     fresh = cache.get(3)
-    again = train_mod.SampleCache.load(str(tmp_path / "00000" / "00000003.npz"))
+    again = train_data.SampleCache.load(str(tmp_path / "00000" / "00000003.npz"))
     for a, b in zip(fresh["views"], again["views"]):
         assert np.array_equal(a["image"], b["image"])
         assert np.allclose(a["camera"].K, b["camera"].K) and np.allclose(a["camera"].R, b["camera"].R)
@@ -325,7 +326,8 @@ def test_evaluate_poses_hand_made():
     assert m["mpjpe_per_joint_mm"][5] == pytest.approx(10.0)
     assert m["mpjpe_per_joint_mm"][0] == pytest.approx(20.0)
     assert m["jdr"] == pytest.approx(0.5)          # 6 px hits (<= 6.4), 7 px misses
-    assert m["jdr_visible"] == pytest.approx(16 / 17 * 0.5 + 1 / 17 * 1.0)
+    # pooled over the 33 visible (joint, view) cases, as the C++ summary: 17 hits in frame 0
+    assert m["jdr_visible"] == pytest.approx(17 / 33)
     # joint 0 is hidden in 1 view only: below HIDDEN_MIN_VIEWS = 2, so no hidden joints
     assert m["hidden_joints"] == 0
     table = markdown_table({"bench": {"m": m}})
@@ -366,13 +368,13 @@ def test_evaluate_poses_counts_left_right_collapse():
 def test_robust_sample_substitutes_failing_indices():
     class Flaky(StubSampler):
         def sample(self, index):
-            if index % 2 == 1 and index < train_mod.SUBSTITUTE_OFFSET:
+            if index % 2 == 1 and index < train_data.SUBSTITUTE_OFFSET:
                 raise ValueError("root behind camera")
             return super().sample(index)
-    cache = train_mod.SampleCache(None, Flaky(0, 32))
-    good = train_mod.robust_sample(cache, 2)
-    sub = train_mod.robust_sample(cache, 3)
-    expect = StubSampler(0, 32).sample(3 + train_mod.SUBSTITUTE_OFFSET)
+    cache = train_data.SampleCache(None, Flaky(0, 32))
+    good = train_data.robust_sample(cache, 2)
+    sub = train_data.robust_sample(cache, 3)
+    expect = StubSampler(0, 32).sample(3 + train_data.SUBSTITUTE_OFFSET)
     assert np.array_equal(sub["views"][0]["image"], expect["views"][0]["image"])
     assert np.array_equal(good["views"][1]["image"], StubSampler(0, 32).sample(2)["views"][1]["image"])
 
@@ -394,19 +396,19 @@ def test_evaluate_reuses_only_a_matching_run(tmp_path):
 def test_resume_warns_when_the_lr_would_rise():
     from types import SimpleNamespace
     args = SimpleNamespace(out="runs/x", steps=10000, decay_at=[0.8, 0.92])
-    lam = train_mod.lr_lambda_factory(args.steps, args.decay_at, warmup_steps=200)
+    lam = engine.lr_lambda_factory(args.steps, args.decay_at, warmup_steps=200)
     # a run decayed twice (1e-5) resumed at step 2500 with 10000 steps: back to 1e-3
-    warning = train_mod.lr_jump_warning(1e-5, 1e-3 * lam(2500), 2500, args)
+    warning = engine.lr_jump_warning(1e-5, 1e-3 * lam(2500), 2500, args)
     assert warning and "1e-05 to 0.001" in warning and "[8000, 9200]" in warning
-    assert train_mod.lr_jump_warning(1e-3, 1e-3 * lam(2500), 2500, args) is None
-    assert train_mod.lr_jump_warning(1e-3, 1e-4, 2500, args) is None  # lowering is fine
+    assert engine.lr_jump_warning(1e-3, 1e-3 * lam(2500), 2500, args) is None
+    assert engine.lr_jump_warning(1e-3, 1e-4, 2500, args) is None  # lowering is fine
 
 
 # ------------------------------------------------------------ data reuse, warm start, EMA, bf16
 def test_reuse_schedule_shows_each_sample_reuse_times_never_twice_in_a_pass():
-    assert [train_mod.reuse_schedule(i, 1, 8) for i in range(5)] == [(i, 0) for i in range(5)]
+    assert [train_data.reuse_schedule(i, 1, 8) for i in range(5)] == [(i, 0) for i in range(5)]
     block, reuse = 8, 3
-    slots = [train_mod.reuse_schedule(i, reuse, block) for i in range(2 * block * reuse)]
+    slots = [train_data.reuse_schedule(i, reuse, block) for i in range(2 * block * reuse)]
     for window in range(2):
         chunk = slots[window * block * reuse:(window + 1) * block * reuse]
         for p in range(reuse):
@@ -414,14 +416,14 @@ def test_reuse_schedule_shows_each_sample_reuse_times_never_twice_in_a_pass():
             assert sorted(i for i, _ in one_pass) == list(range(window * block, (window + 1) * block))
             assert {q for _, q in one_pass} == {p}
     # pure function of the slot (a resumed run gets the same stream)
-    assert train_mod.reuse_schedule(37, reuse, block) == slots[37]
+    assert train_data.reuse_schedule(37, reuse, block) == slots[37]
 
 
 def test_photometric_jitter_changes_a_reused_view_only():
     sampler = StubSampler(2, 32)
-    cache = train_mod.SampleCache(None, sampler)
-    first = train_mod.reused_sample(cache, 4, 0)
-    again = train_mod.reused_sample(cache, 4, 1)
+    cache = train_data.SampleCache(None, sampler)
+    first = train_data.reused_sample(cache, 4, 0)
+    again = train_data.reused_sample(cache, 4, 1)
     assert np.array_equal(first["views"][0]["image"], sampler.sample(4)["views"][0]["image"])
     a, b = first["views"][1]["image"], again["views"][1]["image"]
     assert a.shape == b.shape and a.dtype == b.dtype == np.uint8 and not np.array_equal(a, b)
@@ -431,14 +433,14 @@ def test_photometric_jitter_changes_a_reused_view_only():
 def test_ema_moves_towards_the_weights():
     from transfusion_pose.model import TransFusion, TransFusionConfig
     model = TransFusion(TransFusionConfig(image_size=32, d_model=32, heads=2, layers=1, ffn=64))
-    ema = train_mod.Ema(model, 0.75)
+    ema = engine.Ema(model, 0.75)
     before = ema.model.final_layer.bias.clone()
     with torch.no_grad():
         model.final_layer.bias.add_(4.0)
     ema.update(model)
     assert torch.allclose(ema.model.final_layer.bias, before + 1.0)  # 0.25 of the way
     with pytest.raises(ValueError, match="ema"):
-        train_mod.Ema(model, 1.0)
+        engine.Ema(model, 1.0)
 
 
 def test_init_from_an_export_and_a_checkpoint(tmp_path):
@@ -448,20 +450,20 @@ def test_init_from_an_export_and_a_checkpoint(tmp_path):
     model = randomize_weights(TransFusion(cfg), 3).eval()
     path = str(tmp_path / "m.pt")
     export_torchscript(model, cfg, path, gpe_frame="pair")
-    state = train_mod.init_state(path, TransFusionConfig(**{**cfg.to_dict(), "dropout": 0.0}))
+    state = checkpoints.init_state(path, TransFusionConfig(**{**cfg.to_dict(), "dropout": 0.0}))
     assert all(torch.equal(state[k], v) for k, v in model.state_dict().items())
     torch.save({"model": model.state_dict(), "config": cfg.to_dict()}, str(tmp_path / "c.pt"))
-    assert torch.equal(train_mod.init_state(str(tmp_path / "c.pt"), cfg)["conv1.weight"],
+    assert torch.equal(checkpoints.init_state(str(tmp_path / "c.pt"), cfg)["conv1.weight"],
                        model.conv1.weight)
     with pytest.raises(ValueError, match="another architecture.*d_model"):
-        train_mod.init_state(path, TransFusionConfig(image_size=32, d_model=64, heads=2,
+        checkpoints.init_state(path, TransFusionConfig(image_size=32, d_model=64, heads=2,
                                                      layers=1, ffn=64))
     with pytest.raises(ValueError, match="does not exist"):
-        train_mod.init_state(str(tmp_path / "nope.pt"), cfg)
+        checkpoints.init_state(str(tmp_path / "nope.pt"), cfg)
 
 
 def test_tiny_bf16_run_with_ema_reuse_and_init(tmp_path, monkeypatch):
-    monkeypatch.setattr(train_mod, "make_sampler", lambda seed, size, **kw: StubSampler(seed, size))
+    monkeypatch.setattr(train_data, "make_sampler", lambda seed, size, **kw: StubSampler(seed, size))
     first = str(tmp_path / "first")
     assert train_mod.main(TINY + ["--out", first, "--steps", "1", "--val-every", "0",
                                   "--cache-dir", str(tmp_path)]) == 0
@@ -472,7 +474,7 @@ def test_tiny_bf16_run_with_ema_reuse_and_init(tmp_path, monkeypatch):
                                   "--cache-dir", str(tmp_path)]) == 0
     rows = list(csv.DictReader(open(os.path.join(out, "train.csv"))))
     assert [int(r["step"]) for r in rows] == [1, 2] and all(np.isfinite(float(r["loss"])) for r in rows)
-    ck = train_mod.load_checkpoint(train_mod.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
+    ck = checkpoints.load_checkpoint(checkpoints.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
     assert "ema" in ck and ck["args"]["precision"] == "bf16"
     assert all(v.dtype != torch.bfloat16 for v in ck["model"].values())  # fp32 master weights
     from transfusion_pose.export import load_exported
@@ -480,7 +482,7 @@ def test_tiny_bf16_run_with_ema_reuse_and_init(tmp_path, monkeypatch):
 
 
 def test_benchmark_prints_one_json_line(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(train_mod, "make_sampler", lambda seed, size, **kw: StubSampler(seed, size))
+    monkeypatch.setattr(train_data, "make_sampler", lambda seed, size, **kw: StubSampler(seed, size))
     assert train_mod.main(TINY + ["--out", str(tmp_path / "b"), "--benchmark", "2",
                                   "--precision", "fp32"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
