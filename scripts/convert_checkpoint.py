@@ -5,10 +5,7 @@ Accepts a plain state_dict, {'state_dict': ...} and 'module.'-prefixed keys; loa
 exits non-zero, listing every missing/unexpected/mis-shaped key, when the file does not fit.
 """
 import argparse
-import os
 import sys
-
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 
 from transfusion_pose.export import (EXPORT_GRAPHS, GPE_FRAMES, CheckpointError,  # noqa: E402
                                      convert_checkpoint, parse_provenance)

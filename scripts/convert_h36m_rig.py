@@ -17,7 +17,6 @@ import sys
 import numpy as np
 from tqdm import tqdm
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 from transfusion_pose.camera_model import matrix_to_quaternion  # noqa: E402
 
 # The official fusion pairs (official lib/core/function.py cam_pair [[0,2],[1,3]]): cam1 with cam3, cam2 with cam4.

@@ -11,10 +11,8 @@ The rig is loaded back with the project's loader before the tool reports success
 are neighbours (optical-axis angle + baseline, each camera in one pair) unless --pairs is given.
 """
 import argparse
-import os
 import sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 from transfusion_pose import rig_import  # noqa: E402
 
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}

@@ -7,10 +7,6 @@ import os
 import sys
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # single-threaded BLAS, see synth/runtime.py
-import importlib.util  # noqa: E402
-
-if importlib.util.find_spec("transfusion_pose") is None:
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402

@@ -12,11 +12,8 @@ import os
 import sys
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # single-threaded BLAS, see synth/runtime.py
-import importlib.util  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-if importlib.util.find_spec("transfusion_pose") is None:
-    sys.path.insert(0, os.path.join(HERE, "..", "src"))
 
 import numpy as np  # noqa: E402
 import rosbag  # noqa: E402

@@ -1,9 +1,6 @@
 #!/usr/bin/python3
 """Thin CLI around transfusion_pose.train.main (see --help)."""
-import os
 import sys
-
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 
 from transfusion_pose.cpu import reexec_with_fast_blas  # noqa: E402
 
