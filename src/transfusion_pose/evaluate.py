@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 from transfusion_pose.skeleton import FLIP_PAIRS, JOINTS
+from transfusion_pose.train_data import BENCHMARK_SEED_BASE
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 # The build that scripts/setup.sh makes, then the devel spaces of the sourced workspaces.
@@ -35,8 +36,6 @@ PIPELINE_CANDIDATES = tuple(
      for prefix in os.environ.get("CMAKE_PREFIX_PATH", "").split(os.pathsep) if prefix])
 BENCHMARK_NETWORK_CANDIDATES = tuple(p.replace("offline_pipeline", "benchmark_network")
                                      for p in PIPELINE_CANDIDATES)
-# Seeds of benchmark rigs/bodies: disjoint from training (< 1e6) and validation (1e6).
-BENCHMARK_SEED_BASE = 2_000_000
 TRAINING_RIG = "training"
 BENCHMARKS = {
     "synth_unseen": dict(seed=BENCHMARK_SEED_BASE, rig=None, cameras=4),
@@ -119,6 +118,9 @@ def evaluate_poses(pred, gt, jdr_radius_px):
     (frame, left/right joint pair) where the two predictions lie closer than LR_COLLAPSE_RATIO x
     their true distance: a network that has not learnt which limb is left puts both on one limb;
     'lr_collapse_2d' counts the same per view in the image.
+    frames, missing_joints, mpjpe_mm (and per joint), occluded_frames, mpjpe_occluded_mm, jdr
+    (and per joint) and jdr_visible are defined as the C++ summary of offline_pipeline --gt
+    (src/core/evaluation.cpp); test_evaluate_parity.py pins the two to each other.
     """
     gt_frames = {str(f["id"]): f for f in gt["frames"]}
     frame_err, occl_err, hidden_err = [], [], []
@@ -126,17 +128,20 @@ def evaluate_poses(pred, gt, jdr_radius_px):
     missing = unmatched = 0
     lr_3d, lr_2d = np.zeros(2, int), np.zeros(2, int)  # (collapsed, counted) pairs
     jdr_hits = np.zeros(len(JOINTS))
-    jdr_hits_vis = np.zeros(len(JOINTS))
     jdr_count = np.zeros(len(JOINTS))
-    jdr_count_vis = np.zeros(len(JOINTS))
+    matched = occluded_frames = 0
+    visible_hits = visible_total = 0
     for f in pred["frames"]:
         g = gt_frames.get(str(f["id"]))
         if g is None:
             unmatched += 1
             continue
+        matched += 1
         p3, g3 = _joints3d(f, "prediction"), _joints3d(g, "ground truth")
         err = np.linalg.norm(p3 - g3, axis=1) * 1000.0  # metres -> mm
-        ok = np.isfinite(err)
+        # As the C++ evaluation: a joint counts as triangulated when finite and seen by a view.
+        views_3d = f.get("num_views")
+        ok = np.isfinite(err) & (np.asarray(views_3d) > 0 if views_3d else True)
         missing += int((~ok).sum())
         lr_3d += lr_collapse_counts(p3, g3)
         if ok.any():
@@ -145,6 +150,7 @@ def evaluate_poses(pred, gt, jdr_radius_px):
                 per_joint[j].append(err[j])
         vis = [np.asarray(v.get("visible", [True] * len(JOINTS)), bool) for v in g.get("views", {}).values()]
         occluded = any(not v.all() for v in vis)
+        occluded_frames += int(occluded)
         if vis:
             hidden = (np.sum([~v for v in vis], axis=0) >= HIDDEN_MIN_VIEWS) & ok
             hidden_err += list(err[hidden])
@@ -152,34 +158,36 @@ def evaluate_poses(pred, gt, jdr_radius_px):
             occl_err.append(err[ok].mean())
         for cam, gv in g.get("views", {}).items():
             pv = f.get("views", {}).get(cam)
-            if pv is None:
+            if pv is None or not pv.get("joints_2d"):
                 continue
             p2, g2 = _joints2d(pv), _joints2d(gv)
             lr_2d += lr_collapse_counts(p2, g2, LR_MIN_IMAGE_DIST_PX)
             d = np.linalg.norm(p2 - g2, axis=1)
-            hit = np.nan_to_num(d, nan=np.inf) <= jdr_radius_px
+            # An invalid joint (confidence <= 0) is no detection, wherever it lies.
+            conf = np.asarray(pv.get("confidence") or [1.0] * len(JOINTS), np.float64)
+            hit = (np.nan_to_num(d, nan=np.inf) <= jdr_radius_px) & (conf > 0)
             vis = np.asarray(gv.get("visible", [True] * len(JOINTS)), dtype=bool)
             jdr_hits += hit
             jdr_count += 1
-            jdr_hits_vis += hit & vis
-            jdr_count_vis += vis
+            visible_hits += int((hit & vis).sum())
+            visible_total += int(vis.sum())
     nan = float("nan")
 
     def mean(x):
         return float(np.mean(x)) if len(x) else nan
     with np.errstate(invalid="ignore", divide="ignore"):
         jdr_joint = jdr_hits / jdr_count
-        jdr_vis_joint = jdr_hits_vis / jdr_count_vis
     return {
-        "frames": len(frame_err), "unmatched_frames": unmatched, "missing_joints": missing,
+        "frames": matched, "unmatched_frames": unmatched, "missing_joints": missing,
         "mpjpe_mm": mean(frame_err),
         "mpjpe_per_joint_mm": [mean(e) for e in per_joint],
-        "occluded_frames": len(occl_err), "mpjpe_occluded_mm": mean(occl_err),
+        "occluded_frames": occluded_frames, "mpjpe_occluded_mm": mean(occl_err),
         "hidden_joints": len(hidden_err), "mpjpe_hidden_joints_mm": mean(hidden_err),
         "jdr_threshold_px": jdr_radius_px,
         "jdr": float(np.nanmean(jdr_joint)) if jdr_count.any() else nan,
         "jdr_per_joint": [float(x) for x in jdr_joint],
-        "jdr_visible": float(np.nanmean(jdr_vis_joint)) if jdr_count_vis.any() else nan,
+        # pooled over the visible (joint, view) cases, as the C++ summary
+        "jdr_visible": visible_hits / visible_total if visible_total else nan,
         "lr_collapse": lr_3d[0] / lr_3d[1] if lr_3d[1] else nan,
         # the same per view in the image: whether the network (not the triangulation) collapsed
         "lr_collapse_2d": lr_2d[0] / lr_2d[1] if lr_2d[1] else nan,
@@ -386,11 +394,36 @@ def build_parser():
     p.add_argument("--precision", choices=("fp32", "bf16", "auto"), default="fp32",
                    help="network precision of the C++ runs (default fp32, the exact path)")
     p.add_argument("--out", default=os.path.join(REPO, "runs", "eval"))
+    p.add_argument("--dataset", choices=("synth", "h36m", "offline"), default="synth",
+                   help="synth: the --benchmarks; h36m: the protocol's test subjects of the "
+                        "H36M-Toolbox data under --root, written once in the offline layout "
+                        "(images linked) under --bench-dir/h36m; offline: the folder(s) under --root")
+    p.add_argument("--root", default=None, help="the data set's folder (h36m, offline)")
+    p.add_argument("--protocol", default=None,
+                   help="protocol YAML (default for h36m: config/protocols/h36m_paper.yaml)")
     return p
 
 
+def dataset_parts(args, protocol):
+    """{benchmark name: [offline folders]} of --dataset."""
+    from transfusion_pose import datasets
+    if args.dataset == "synth":
+        return {b: ensure_benchmark(b, args.bench_dir, args.parts, args.frames, args.regenerate)
+                for b in args.benchmarks}
+    if not args.root:
+        raise ValueError(f"--root: --dataset {args.dataset} needs the data set's folder")
+    if args.dataset == "offline":
+        return {"offline": datasets.offline_folders(args.root)}
+    # offline_pipeline --crop gt cuts the H36M-Toolbox box (_infer_box) around the GT root, the
+    # rule the records' center/scale were made with.
+    test_set = datasets.h36m_pairs(args, protocol, "validation")
+    print(f"evaluate.py: h36m: {len(test_set.groups)} test groups ({test_set.root})", flush=True)
+    return {"h36m": datasets.h36m_to_offline(test_set, os.path.join(args.bench_dir, "h36m"))}
+
+
 def main(argv=None):
-    args = build_parser().parse_args(argv)
+    from transfusion_pose.datasets import parse_with_protocol
+    args, protocol = parse_with_protocol(build_parser(), argv)
     labels = args.labels or [os.path.splitext(os.path.basename(m))[0] for m in args.models]
     if len(labels) != len(args.models):
         raise ValueError(f"--labels: {len(labels)} labels for {len(args.models)} models")
@@ -401,9 +434,8 @@ def main(argv=None):
     pipeline = find_binary(args.pipeline, PIPELINE_CANDIDATES, "offline_pipeline")
     from tqdm import tqdm
     results = {}
-    benches = {b: ensure_benchmark(b, args.bench_dir, args.parts, args.frames, args.regenerate)
-               for b in args.benchmarks}
-    jobs = [(b, l, m) for b in args.benchmarks for l, m in zip(labels, args.models)]
+    benches = dataset_parts(args, protocol)
+    jobs = [(b, l, m) for b in benches for l, m in zip(labels, args.models)]
     for bench, label, model in tqdm(jobs, desc="evaluate"):
         size, meta = model_image_size(model)
         preds, gts, summaries, wall = [], [], [], 0.0
