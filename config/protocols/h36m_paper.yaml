@@ -23,3 +23,6 @@ lr_factor: 0.1
 warmup_steps: 0
 # world-frame GPE (the official ray input); the shipped model uses the pair frame instead
 variant: fusion_gpe_world
+# evaluation: triangulate with the official view rule (confidence > 0.85, stepping down by 0.05
+# until two views remain; equal weights)
+view_rule: official

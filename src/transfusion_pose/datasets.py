@@ -296,11 +296,11 @@ def h36m_to_offline(pairs_set, out_dir, progress=True):
 
 PROTOCOL_KEYS = {"dataset", "train_subjects", "test_subjects", "train_every", "test_every", "pairs",
                  "image_size", "augmentation", "optimizer", "lr", "epochs", "lr_decay_epochs",
-                 "lr_factor", "warmup_steps", "variant"}
+                 "lr_factor", "warmup_steps", "variant", "view_rule"}
 # Protocol key -> the CLI option (argparse dest) whose default it sets.
 PROTOCOL_FLAGS = {"dataset": "dataset", "image_size": "image_size", "lr": "lr", "epochs": "epochs",
                   "lr_decay_epochs": "lr_decay_epochs", "warmup_steps": "warmup_steps",
-                  "variant": "variant"}
+                  "variant": "variant", "view_rule": "view_rule"}
 
 
 def load_protocol(path):

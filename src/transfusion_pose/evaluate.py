@@ -7,8 +7,12 @@ dataset folders (one world = rig, room, occluders, person per folder) of --frame
   synth_seen    4-camera rigs of training samples (train seed 0), with new rooms/people/poses:
                 the reference for how much accuracy unseen rigs cost
   h36m_s9       the Human3.6M S9 rig (config/rigs/h36m_s9.yaml) with synthetic bodies, occluders
+Real data instead of the benchmarks: --dataset h36m --root DIR (H36M-Toolbox data: the
+protocol's test subjects, written once in the offline layout with the images linked, see
+datasets.py) or --dataset offline --root DIR (rig.yaml + frames + gt.json folders).
 For each (model, part) the real inference path runs (`offline_pipeline --crop gt` by default)
-and the pooled pose files are scored here against gt.json: MPJPE in mm in the world frame without
+and the pooled pose files are scored here against gt.json, with the definitions of the
+pipeline's own summary (src/core/evaluation.cpp; test_evaluate_parity.py): MPJPE in mm in the world frame without
 alignment (per frame mean over joints, then over frames), per joint, on frames where some joint
 is occluded in some view, the 2-D JDR (official radius 0.5 x image_size/10 original px), and the
 left/right collapse rate (a left and right joint triangulated onto the same limb).
@@ -349,11 +353,14 @@ def run_or_reuse(pipeline, part, model, out_json, args):
     key = {"model": os.path.abspath(model), "model_bytes": os.path.getsize(model),
            "model_mtime": os.path.getmtime(model), "part": os.path.abspath(part),
            "crop": args.crop, "precision": args.precision}
+    if args.view_rule != "weighted":  # records of earlier runs (weighted) stay reusable
+        key["view_rule"] = args.view_rule
     record = reused_run(out_json, key) if args.reuse else None
     if record is not None:
         return record["summary"], record["wall_s"]
     summary, seconds = run_pipeline(pipeline, part, model, out_json, args.crop, args.threads,
-                                    precision=args.precision)
+                                    precision=args.precision,
+                                    extra_args=("--view-rule", args.view_rule))
     with open(out_json + ".run", "w") as f:
         json.dump({"key": key, "summary": summary, "wall_s": seconds}, f)
     return summary, seconds
@@ -401,6 +408,9 @@ def build_parser():
     p.add_argument("--root", default=None, help="the data set's folder (h36m, offline)")
     p.add_argument("--protocol", default=None,
                    help="protocol YAML (default for h36m: config/protocols/h36m_paper.yaml)")
+    p.add_argument("--view-rule", choices=("weighted", "official"), default="weighted",
+                   help="offline_pipeline --view-rule: which views triangulate a joint "
+                        "(the h36m protocol: official, as the paper's test)")
     return p
 
 
@@ -450,7 +460,7 @@ def main(argv=None):
         metrics = evaluate_poses(pooled(preds, names), pooled(gts, names), jdr_threshold(size))
         metrics.update({"model": os.path.abspath(model), "pipeline_summaries": summaries,
                         "pipeline_wall_s": None if wall is None else round(wall, 2), "crop": args.crop,
-                        "precision": args.precision,
+                        "precision": args.precision, "view_rule": args.view_rule,
                         "gpe_frame": meta.get("gpe_frame"), "fusion": meta.get("fusion"),
                         "provenance": meta.get("provenance")})
         results.setdefault(bench, {})[label] = metrics
