@@ -262,7 +262,14 @@ def h36m_to_offline(pairs_set, out_dir, progress=True):
     folders = []
     for subject, groups in sorted(by_subject.items()):
         folder = os.path.join(out_dir, f"S{subject}")
-        models = [pairs_set.camera(pairs_set.records[i]) for i in groups[0]]
+        # offline_pipeline reads whole images and checks their size against the rig: the
+        # cameras get the files' sizes (1000 x 1002 for two H36M cameras; the official loader's
+        # 1000-row cut only blackens the crop below row 1000)
+        models = []
+        for i in groups[0]:
+            r = pairs_set.records[i]
+            h, w = read_image(pairs_set.image_path(r)).shape[:2]
+            models.append(h36m_camera(r["camera"], H36M_CAMERAS[int(r["camera_id"])], w, h))
         for m in models:
             os.makedirs(os.path.join(folder, m.name), exist_ok=True)
         save_rig(rig_from_models(models, pair_names), os.path.join(folder, "rig.yaml"))

@@ -418,6 +418,8 @@ def dataset_parts(args, protocol):
     """{benchmark name: [offline folders]} of --dataset."""
     from transfusion_pose import datasets
     if args.dataset == "synth":
+        if args.root:
+            raise ValueError("--root: only with --dataset h36m or offline")
         return {b: ensure_benchmark(b, args.bench_dir, args.parts, args.frames, args.regenerate)
                 for b in args.benchmarks}
     if not args.root:

@@ -159,6 +159,14 @@ def main(argv=None):
     args, protocol = datasets.parse_with_protocol(build_parser(), argv)
     if args.dataset != "synth" and not args.root:
         raise ValueError(f"--root: --dataset {args.dataset} needs the data set's folder")
+    given = [f for f, v in (("--root", args.root), ("--val-root", args.val_root),
+                            ("--epochs", args.epochs)) if v]
+    if args.dataset == "synth" and given:
+        raise ValueError(f"{', '.join(given)}: only with --dataset h36m or offline (the synthetic "
+                         "stream is endless: --steps)")
+    if args.val_root and args.dataset != "offline":
+        raise ValueError("--val-root: only with --dataset offline (h36m validates on the "
+                         "protocol's test subjects)")
     if args.init_backbone and args.init_from:
         raise ValueError("--init-backbone: give either --init-from or --init-backbone, not both")
     if args.steps <= 0 or args.batch_size <= 0:

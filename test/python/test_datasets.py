@@ -191,6 +191,8 @@ def test_h36m_to_offline_round_trip(synth, h36m_root, tmp_path):
     assert out_rig.pairs == [("cam1", "cam3"), ("cam2", "cam4")]
     for m, want in zip(out_rig.models(), rig.models()):
         assert np.allclose(m.K, want.K) and np.allclose(m.C, want.C) and np.allclose(m.D, want.D)
+        image = cv2.imread(os.path.join(folders[0], m.name, gt["frames"][0]["id"] + ".png"))
+        assert (m.width, m.height) == (image.shape[1], image.shape[0])  # offline_pipeline checks it
     for i in range(len(ds)):  # the same view pairs, through the GT root box of offline_pipeline
         a = train_data.make_example(ds.views(i), SIZE, "world", supervised_channels())
         b = train_data.make_example(back.views(i), SIZE, "world", supervised_channels())
@@ -248,6 +250,10 @@ def test_train_on_h36m_and_offline_end_to_end(h36m_root, offline_root, tmp_path)
     assert train.main(TINY + ["--dataset", "offline", "--root", offline_root, "--out", out,
                               "--steps", "3", "--val-every", "0", "--resume"]) == 0
     assert [int(r["step"]) for r in train_csv(out)] == [1, 2, 3]
+    with pytest.raises(ValueError, match="--root: --dataset offline needs"):
+        train.main(["--dataset", "offline", "--out", out])
+    with pytest.raises(ValueError, match="--root, --epochs: only with --dataset h36m or offline"):
+        train.main(["--root", offline_root, "--epochs", "1", "--out", out])
 
 
 def test_dataset_stream_is_a_function_of_the_step(offline_root):
