@@ -27,6 +27,7 @@ from tqdm import tqdm
 
 from transfusion_pose.export import (EXPORT_GRAPHS, export_torchscript, load_eager_from_export,
                                     load_exported)
+from transfusion_pose.heatmap_decoding import heatmap_argmax
 from transfusion_pose.model import (ATTENTION_MODES, TransFusion, TransFusionConfig, count_flops,
                                     preprocess_crops, randomize_weights)
 
@@ -72,9 +73,11 @@ def read_inputs(directory, tokens):
     return crops, rays.reshape(2, tokens, 3)
 
 
-def heatmap_argmax(heatmaps):
-    """[2,C,h,w] -> [2,C] flat argmax (first maximum), the decoding-relevant summary."""
-    return heatmaps.reshape(heatmaps.shape[0], heatmaps.shape[1], -1).argmax(axis=2)
+def flat_peaks(heatmaps):
+    """[2,C,h,w] -> [2,C] flat index y*w + x of the decoder's peak (heatmap_decoding's rule, the
+    first maximum): the decoding-relevant summary the C++ side compares."""
+    xy, _ = heatmap_argmax(heatmaps)
+    return (xy[..., 1] * heatmaps.shape[-1] + xy[..., 0]).astype(np.int64)
 
 
 def write_fixture(directory, image_size, seed, attention="mha", channels=20, graph="fast"):
@@ -101,7 +104,7 @@ def write_fixture(directory, image_size, seed, attention="mha", channels=20, gra
             "heatmap_size": config.heatmap_size, "tokens_per_view": config.tokens_per_view,
             "crops": list(CROP_FILES), "rays": RAYS_FILE, "heatmaps": EAGER_HEATMAPS_FILE,
             "heatmap_abs_max": float(np.abs(heatmaps).max()),
-            "argmax": heatmap_argmax(heatmaps).tolist()}
+            "argmax": flat_peaks(heatmaps).tolist()}
     with open(os.path.join(directory, FIXTURE_FILE), "w") as f:
         json.dump(info, f, indent=1)
     return info

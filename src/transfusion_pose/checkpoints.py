@@ -70,10 +70,11 @@ def init_state(path, config):
 def export_model(model, args, path, step, metrics):
     """TorchScript export of `model` (atomic), its provenance naming the run and its data."""
     from transfusion_pose.export import export_torchscript
-    data = getattr(args, "dataset", "synth")
+    dataset = getattr(args, "dataset", "synth")  # runs from before --dataset: synthetic
+    data = ("synth PairSampler random rigs" if dataset == "synth" else
+            f"{dataset} data set {getattr(args, 'root', '')}")
     provenance = {"variant": args.variant, "step": step, "trained_by": "transfusion_pose.train",
-                  "data": "synth PairSampler random rigs" if data == "synth" else
-                  f"{data} data set {getattr(args, 'root', '')}", **{k: round(v, 5) for k, v in metrics.items()}}
+                  "data": data, **{k: round(v, 5) for k, v in metrics.items()}}
     tmp = path + ".tmp.pt"
     export_torchscript(model, model.config, tmp, gpe_frame=args.gpe_frame, provenance=provenance)
     os.replace(tmp, path)

@@ -25,6 +25,7 @@ from transfusion_pose.targets import HEATMAP_STRIDE, supervised_channels
 # 2-D validation threshold: the official JDR radius (0.5 x image_size/10) in crop pixels.
 PCK_FRACTION = 0.05
 
+
 # ---------------------------------------------------------------------------------------------
 # Validation
 
@@ -68,6 +69,8 @@ def validate(model, val, args, batch_size=8):
     }
 
 
+# ---------------------------------------------------------------------------------------------
+# Logs and the learning-rate schedule
 
 
 class CsvLog:
@@ -125,6 +128,10 @@ def lr_jump_warning(saved_lr, new_lr, step, args):
             f"{[int(f * args.steps) for f in args.decay_at]})")
 
 
+# ---------------------------------------------------------------------------------------------
+# One optimisation step, weight averaging
+
+
 def train_step(model, compute, optimizer, b, args):
     """Forward, loss (fp32), backward, Adam step on the fp32 master weights. `compute` is the
     Bf16Compute of `model` for bf16, or None for fp32. Returns (loss, hm_loss, gpe_loss)."""
@@ -166,6 +173,10 @@ class Ema:
             e.copy_(b)
 
 
+# ---------------------------------------------------------------------------------------------
+# Training benchmark (--benchmark N)
+
+
 def _time_steps(model, compute, optimizer, batches, args):
     """Seconds per step and the share of it spent waiting for data, over the given batches."""
     batches = iter(batches)
@@ -198,8 +209,10 @@ def benchmark(args, config):
     td = train_data
     sampler = td.make_sampler(args.seed, args.image_size)
     supervised = supervised_channels(args.channels, args.supervise_all_channels)
-    fixed = td.collate([td.make_example(td.sample_views(td.robust_sample(td.SampleCache(None, sampler), i)),
-                                        args.image_size, args.gpe_frame, supervised) for i in range(4)])
+    cache = td.SampleCache(None, sampler)
+    fixed = td.collate([td.make_example(td.sample_views(td.robust_sample(cache, i)),
+                                        args.image_size, args.gpe_frame, supervised)
+                        for i in range(4)])
     opt = torch.optim.Adam(old_model.parameters(), lr=1e-4)
     old_s, _ = _time_steps(old_model, None, opt, [fixed] * (n + 1), old_args)
     del old_model, opt
@@ -266,8 +279,8 @@ def fit(args, model, optimizer, scheduler, step, best, ema, loader, val):
     exported_step = None
 
     def checkpoint():
-        checkpoints.save_checkpoint(os.path.join(ckpt_dir, f"step_{step:07d}.pt"), model, optimizer, scheduler,
-                        step, best, args, ema=ema)
+        checkpoints.save_checkpoint(os.path.join(ckpt_dir, f"step_{step:07d}.pt"), model,
+                                    optimizer, scheduler, step, best, args, ema=ema)
 
     def export_latest():
         """model_latest.pt, carrying this step's validation where there was one (the card quotes
@@ -307,10 +320,11 @@ def fit(args, model, optimizer, scheduler, step, best, ema, loader, val):
             if metrics["val_pck"] > best["val_pck"]:
                 best = {"val_pck": metrics["val_pck"], "step": step, **metrics}
                 shown = ema.model if ema else model
-                checkpoints.atomic_save({"step": step, "model": shown.state_dict(), "config": config.to_dict(),
-                             "metrics": metrics, "args": vars(args)},
-                            os.path.join(args.out, "best.pt"))
-                checkpoints.export_model(shown, args, os.path.join(args.out, "model_best.pt"), step, metrics)
+                checkpoints.atomic_save({"step": step, "model": shown.state_dict(),
+                                         "config": config.to_dict(), "metrics": metrics,
+                                         "args": vars(args)}, os.path.join(args.out, "best.pt"))
+                checkpoints.export_model(shown, args, os.path.join(args.out, "model_best.pt"),
+                                         step, metrics)
             try:
                 from transfusion_pose.plots import plot_training
                 plot_training(args.out, os.path.join(args.out, "training.png"))

@@ -26,6 +26,7 @@ from transfusion_pose.targets import heatmap_targets, supervised_channels
 VAL_SEED_BASE = 1_000_000
 BENCHMARK_SEED_BASE = 2_000_000
 
+
 # ---------------------------------------------------------------------------------------------
 # Samples -> network inputs
 
@@ -313,6 +314,10 @@ def validation_set(args, cache_dir):
     np.savez_compressed(tmp, **{k: v.numpy() for k, v in batch.items()})
     os.replace(tmp, path)
     return batch
+
+
+# ---------------------------------------------------------------------------------------------
+# Finite data sets (datasets.py)
 
 
 class DatasetStream(torch.utils.data.IterableDataset):
