@@ -164,6 +164,9 @@ def main(argv=None):
     if args.dataset == "synth" and given:
         raise ValueError(f"{', '.join(given)}: only with --dataset h36m or offline (the synthetic "
                          "stream is endless: --steps)")
+    if args.lr_decay_epochs and not args.epochs:
+        raise ValueError("--lr-decay-epochs: needs --epochs (without it the decays are --decay-at "
+                         "fractions of --steps)")
     if args.val_root and args.dataset != "offline":
         raise ValueError("--val-root: only with --dataset offline (h36m validates on the "
                          "protocol's test subjects)")
