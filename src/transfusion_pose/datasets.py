@@ -7,9 +7,11 @@ targets of every source come from the code path the synthetic sampler uses.
 
 H36MToolboxPairs  Human3.6M as H36M-Toolbox prepares it for the official code: ROOT/h36m/annot/
                   h36m_{train,validation}.pkl (a list of per-view records: image, joints_2d
-                  (17,2) px, joints_3d (17,3) world mm, joints_vis (17,3), center, scale
-                  (side / 200), camera {R, T (centre, mm), fx, fy, cx, cy, k, p}, subject,
-                  action, subaction, image_id, camera_id 0-3) and ROOT/h36m/images/<image>.
+                  (17,2) px, joints_3d_camera (17,3) mm in the camera frame (joints_3d is
+                  the camera frame too, with H36M's universal skeleton), joints_vis (17,3),
+                  center, scale (side / 200), camera {R, T (centre, mm), fx, fy, cx, cy, k, p},
+                  subject, action, subaction, image_id, camera_id 0-3) and
+                  ROOT/h36m/images/<image>.
                   Complete 4-view groups only, the damaged S9 sequences dropped, every 5th
                   group in training and every 64th in test, as the official get_group.
 OfflinePairs      the project's offline layout (synth/dataset.py, offline_pipeline): a folder
@@ -106,6 +108,18 @@ def h36m_annotation(root, split):
             return records, os.path.join(base, "images")
     raise ValueError(f"--root: no annot/h36m_{split}.pkl under {root} or {root}/h36m "
                      "(H36M-Toolbox layout)")
+
+
+def h36m_world_joints(record):
+    """(17,3) world joints in metres of a record: its camera-frame joints_3d_camera taken to the
+    world, X_world = R^T X_cam + T, as the official 3-D evaluation does."""
+    if "joints_3d_camera" not in record:
+        raise ValueError(f"record {record.get('image', '?')}: lacks joints_3d_camera (H36M-Toolbox "
+                         "writes it; its joints_3d are camera coordinates of a universal skeleton)")
+    cam = record["camera"]
+    R = np.asarray(cam["R"], np.float64).reshape(3, 3)
+    T = np.asarray(cam["T"], np.float64).reshape(3)
+    return (np.asarray(record["joints_3d_camera"], np.float64).reshape(-1, 3) @ R + T) / 1000.0
 
 
 def is_damaged(record):
@@ -252,7 +266,8 @@ class OfflinePairs:
 def h36m_to_offline(pairs_set, out_dir, progress=True):
     """Write the groups of an H36MToolboxPairs in the offline layout, one folder per subject
     (out_dir/S<n>: rig.yaml of that subject's cameras with the set's pairs, <camera>/<frame id>
-    linking the H36M image, gt.json with joints in metres and joints_vis as `visible`).
+    linking the H36M image, gt.json with the world joints in metres (h36m_world_joints) and
+    joints_vis as `visible`).
     Frame ids are <action>_<subaction>_<image_id>. Returns the folders written."""
     from tqdm import tqdm
     by_subject = {}
@@ -288,8 +303,8 @@ def h36m_to_offline(pairs_set, out_dir, progress=True):
                 views[cam] = {"joints_2d": np.asarray(r["joints_2d"], np.float64).reshape(-1, 2).tolist(),
                               "visible": [bool(v > 0) for v in
                                           np.asarray(r["joints_vis"]).reshape(len(JOINTS), -1)[:, 0]]}
-            joints = np.asarray(first["joints_3d"], np.float64).reshape(-1, 3) / 1000.0
-            frames.append({"id": fid, "stamp": float(len(frames)), "joints_3d": joints.tolist(),
+            frames.append({"id": fid, "stamp": float(len(frames)),
+                           "joints_3d": h36m_world_joints(first).tolist(),
                            "views": views})
         with open(os.path.join(folder, "gt.json"), "w") as f:
             json.dump({"world_frame": "world", "joint_names": list(JOINTS), "frames": frames}, f)

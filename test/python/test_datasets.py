@@ -47,8 +47,9 @@ def h36m_record(model, frame, subject, action, subaction, image_id, camera_id, i
     view = frame["views"][model.name]
     center, side = crop_from_root(model, frame["body"].root)
     D = model.D
+    joints_cam = model.world_to_camera(frame["joints_3d_h36m"]) * 1000.0  # H36M-Toolbox: mm, camera
     return {"image": image_name, "joints_2d": view["joints_2d"][UNION_TO_H36M],
-            "joints_3d": frame["joints_3d_h36m"] * 1000.0, "joints_vis": np.ones((17, 3)),
+            "joints_3d": joints_cam, "joints_3d_camera": joints_cam, "joints_vis": np.ones((17, 3)),
             "center": center, "scale": np.array([side, side]) / 200.0,
             "camera": {"R": model.R, "T": model.C.reshape(3, 1) * 1000.0,
                        "fx": np.array([model.fx]), "fy": np.array([model.fy]),
@@ -186,7 +187,10 @@ def test_h36m_to_offline_round_trip(synth, h36m_root, tmp_path):
     assert len(back) == len(ds)
     gt = json.load(open(os.path.join(folders[0], "gt.json")))
     assert [f["id"] for f in gt["frames"]] == [f"02_01_{i + 1:06d}" for i in range(FRAMES)]
+    # the world joints, from the records' camera-frame joints_3d_camera (the official evaluation)
     assert np.allclose(gt["frames"][1]["joints_3d"], frames[1]["joints_3d_h36m"], atol=1e-9)
+    with pytest.raises(ValueError, match="lacks joints_3d_camera"):
+        datasets.h36m_world_joints({"image": "x.jpg", "camera": {}, "joints_3d": np.zeros((17, 3))})
     out_rig = load_rig(os.path.join(folders[0], "rig.yaml"))
     assert out_rig.pairs == [("cam1", "cam3"), ("cam2", "cam4")]
     for m, want in zip(out_rig.models(), rig.models()):
