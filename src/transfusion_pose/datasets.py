@@ -385,11 +385,14 @@ def h36m_pairs(args, protocol, split):
 
 
 def training_sets(args, protocol):
-    """(training set, validation set or None) of train.py's --dataset h36m / offline."""
+    """(training set, validation set or None) of train.py's --dataset h36m / offline (no
+    validation set is loaded with --val-every 0)."""
+    validate = getattr(args, "val_every", 1) > 0
     if args.dataset == "h36m":
-        return h36m_pairs(args, protocol, "train"), h36m_pairs(args, protocol, "validation")
+        return (h36m_pairs(args, protocol, "train"),
+                h36m_pairs(args, protocol, "validation") if validate else None)
     if args.dataset == "offline":
         pairs = (protocol or {}).get("pairs")
-        val = OfflinePairs(args.val_root, args.image_size, pairs) if args.val_root else None
+        val = OfflinePairs(args.val_root, args.image_size, pairs) if args.val_root and validate else None
         return OfflinePairs(args.root, args.image_size, pairs), val
     raise ValueError(f"--dataset: {args.dataset!r} is not a finite data set")

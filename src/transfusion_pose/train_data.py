@@ -330,12 +330,15 @@ class DatasetStream(torch.utils.data.IterableDataset):
         if len(dataset) == 0:
             raise ValueError(f"--root: the data set {dataset!r} holds no view pairs")
         self.dataset, self.args, self.start_step = dataset, args, start_step
+        self._order = (None, None)  # (epoch, permutation): one shuffle per epoch, not per item
 
     def item(self, slot):
         """Global sample slot -> data set index (epoch-wise shuffled)."""
         n = len(self.dataset)
         epoch, pos = divmod(slot, n)
-        return int(np.random.default_rng([self.args.seed, epoch, 13]).permutation(n)[pos])
+        if self._order[0] != epoch:
+            self._order = (epoch, np.random.default_rng([self.args.seed, epoch, 13]).permutation(n))
+        return int(self._order[1][pos])
 
     def __iter__(self):
         a = self.args
