@@ -54,6 +54,9 @@ def wait_for_graph(outputs, inputs, timeout, node="", node_topics=()):
 
 
 def main():
+    if any(a in ("-h", "--help") for a in rospy.myargv()[1:]):
+        print(__doc__)  # a node of private parameters: no argparse, but --help as the other scripts
+        return 0
     rospy.init_node("play_when_ready")
     bag, rig = rospy.get_param("~bag", ""), rospy.get_param("~rig", "")
     if not bag or not rig:
