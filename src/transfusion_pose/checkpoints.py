@@ -43,6 +43,32 @@ def load_checkpoint(path):
     return torch.load(path, map_location="cpu")
 
 
+def restore(ck, model, optimizer, scheduler):
+    """Put a loaded checkpoint back: weights, optimizer, scheduler, torch RNG. -> (step, best).
+    The architecture must be the checkpoint's."""
+    config = model.config.to_dict()
+    if ck["config"] != config:
+        raise ValueError(f"resume: checkpoint config {ck['config']} differs from {config}")
+    model.load_state_dict(ck["model"])
+    optimizer.load_state_dict(ck["optimizer"])
+    scheduler.load_state_dict(ck["scheduler"])
+    torch.set_rng_state(ck["torch_rng"])
+    return ck["step"], ck["best"]
+
+
+def initialise(model, args):
+    """The weights a new run starts from: --init-from (this architecture, strict), or
+    --init-backbone (by key name, reported), or the model's own initialisation."""
+    if args.init_from:
+        model.load_state_dict(init_state(args.init_from, model.config), strict=True)
+        print(f"initialised from {args.init_from}", flush=True)
+    elif args.init_backbone:
+        state, report = backbone_state(args.init_backbone, model)
+        model.load_state_dict(state, strict=False)
+        for line in backbone_report(args.init_backbone, report):
+            print(line, flush=True)
+
+
 def init_state(path, config):
     """Weights to start a run from: an exported TorchScript model (models/transfusion_pose.pt)
     or a training checkpoint / best.pt. The architecture must match; dropout may differ."""

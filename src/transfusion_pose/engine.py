@@ -117,6 +117,19 @@ def set_base_lr(optimizer, scheduler, lr):
         group["lr"] = lr * factor
 
 
+def resume_lr(optimizer, scheduler, step, args):
+    """After a resume: a given --lr replaces the checkpoint's base LR (a warm restart), and a
+    schedule that would raise the LR is warned about (stderr)."""
+    saved_lr = optimizer.param_groups[0]["lr"]
+    if args.lr is not None:
+        set_base_lr(optimizer, scheduler, args.lr)
+    print(f"resumed {args.out} at step {step} (base lr {scheduler.base_lrs[0]:.3g})", flush=True)
+    warning = lr_jump_warning(saved_lr, scheduler.base_lrs[0] * scheduler.lr_lambdas[0](step),
+                              step, args)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
+
+
 def lr_jump_warning(saved_lr, new_lr, step, args):
     """The decays are fractions of --steps, so resuming with a larger --steps (or other --decay-at)
     can raise the learning rate of a run that had already decayed; say so, or None."""

@@ -155,8 +155,8 @@ def data_loader(args, sets, step):
     return loader, val
 
 
-def main(argv=None):
-    args, protocol = datasets.parse_with_protocol(build_parser(), argv)
+def check_args(args):
+    """ValueError for flag combinations that would be ignored or cannot work."""
     if args.dataset != "synth" and not args.root:
         raise ValueError(f"--root: --dataset {args.dataset} needs the data set's folder")
     given = [f for f, v in (("--root", args.root), ("--val-root", args.val_root),
@@ -177,6 +177,11 @@ def main(argv=None):
     if not 0 <= args.seed < train_data.VAL_SEED_BASE:
         raise ValueError(f"seed: training seeds must lie in [0, {train_data.VAL_SEED_BASE}) "
                          "(validation and benchmark rigs use the seeds above)")
+
+
+def main(argv=None):
+    args, protocol = datasets.parse_with_protocol(build_parser(), argv)
+    check_args(args)
     variant = VARIANTS[args.variant]
     args.gpe_frame = variant["gpe_frame"]
     args.channels = len(UNION_JOINTS)
@@ -199,40 +204,18 @@ def main(argv=None):
         return engine.benchmark(args, config)
     model = TransFusion(config)
     set_attention_dropout(model, args.attention_dropout)
-    resume = checkpoints.checkpoint_paths(ckpt_dir)[-1:] if args.resume else []
+    latest = checkpoints.checkpoint_paths(ckpt_dir)[-1:] if args.resume else []
     sets = data_sets(args, protocol)  # a finite data set fixes the step budget: before the LR schedule
-    step = 0
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr or engine.DEFAULT_LR)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, engine.lr_lambda_factory(args.steps, args.decay_at, args.warmup_steps))
-    best = {"val_pck": -1.0, "step": -1}
-    ck = None
-    if resume:
-        ck = checkpoints.load_checkpoint(resume[0])
-        if ck["config"] != config.to_dict():
-            raise ValueError(f"resume: checkpoint config {ck['config']} differs from {config.to_dict()}")
-        model.load_state_dict(ck["model"])
-        optimizer.load_state_dict(ck["optimizer"])
-        scheduler.load_state_dict(ck["scheduler"])
-        torch.set_rng_state(ck["torch_rng"])
-        step, best = ck["step"], ck["best"]
-        saved_lr = optimizer.param_groups[0]["lr"]
-        if args.lr is not None:
-            engine.set_base_lr(optimizer, scheduler, args.lr)
-        print(f"resumed {args.out} at step {step} (base lr {scheduler.base_lrs[0]:.3g})", flush=True)
-        warning = engine.lr_jump_warning(saved_lr,
-                                         scheduler.base_lrs[0] * scheduler.lr_lambdas[0](step),
-                                         step, args)
-        if warning:
-            print(warning, file=sys.stderr, flush=True)
-    elif args.init_from:
-        model.load_state_dict(checkpoints.init_state(args.init_from, config), strict=True)
-        print(f"initialised from {args.init_from}", flush=True)
-    elif args.init_backbone:
-        state, report = checkpoints.backbone_state(args.init_backbone, model)
-        model.load_state_dict(state, strict=False)
-        for line in checkpoints.backbone_report(args.init_backbone, report):
-            print(line, flush=True)
+    step, best, ck = 0, {"val_pck": -1.0, "step": -1}, None
+    if latest:
+        ck = checkpoints.load_checkpoint(latest[0])
+        step, best = checkpoints.restore(ck, model, optimizer, scheduler)
+        engine.resume_lr(optimizer, scheduler, step, args)
+    else:
+        checkpoints.initialise(model, args)
     ema = engine.Ema(model, args.ema) if args.ema > 0 else None
     if ema is not None and ck is not None and "ema" in ck:
         ema.model.load_state_dict(ck["ema"])
