@@ -117,3 +117,19 @@ def test_decode_subpixel_quarter_offset():
         decode_heatmaps(hm, crop, [0, 17])
     with pytest.raises(ValueError, match="hm"):
         decode_heatmaps(hm[0], crop, [0])
+
+
+def test_heatmap_argmax_is_one_rule_for_numpy_and_torch():
+    # decode_heatmaps (numpy) and the training validation (torch) share heatmap_argmax: the first
+    # maximum in row-major order, also on ties, with x the column
+    import torch
+    from transfusion_pose.heatmap_decoding import heatmap_argmax
+    hm = np.random.default_rng(4).random((2, 5, 8, 6)).astype(np.float32)
+    hm[0, 1] = 0.0                       # all equal: the first pixel
+    hm[1, 2, 3, 4] = hm[1, 2, 5, 1] = 2.0  # a tie: the earlier row wins
+    xy_np, peak_np = heatmap_argmax(hm)
+    xy_t, peak_t = heatmap_argmax(torch.from_numpy(hm))
+    assert np.array_equal(xy_np, xy_t.numpy()) and np.array_equal(peak_np, peak_t.numpy())
+    assert xy_np[0, 1].tolist() == [0, 0] and xy_np[1, 2].tolist() == [4, 3]
+    flat = hm.reshape(2, 5, -1).argmax(-1)
+    assert np.array_equal(xy_np[..., 1] * 6 + xy_np[..., 0], flat)
