@@ -2,7 +2,8 @@
 
 OpenBLAS 0.3.21 (Debian 12) does not know recent Xeons (e.g. family 6 model 207) and falls back
 to its generic Prescott kernels there: fp32 GEMM runs at ~1/4 of the AVX-512 kernels' speed,
-with the same results. OpenBLAS reads OPENBLAS_CORETYPE once, when the library is loaded, so
+with the same results. On AMD Zen 4/5 it picks its AVX2 Haswell kernels (later OpenBLAS versions
+use the AVX-512 ones there): half the speed of SkylakeX, measured on a Zen 5 EPYC. OpenBLAS reads OPENBLAS_CORETYPE once, when the library is loaded, so
 the fix is an environment variable set before numpy/torch load; `reexec_with_fast_blas()` does
 that for the CLIs (it re-executes the process once). test_cpu.py checks that the chosen kernel
 computes a GEMM correctly against float64 on this machine.
@@ -14,8 +15,10 @@ import ctypes
 import os
 import sys
 
-# Cores that OpenBLAS may pick on an x86-64 CPU with AVX-512 that its tables do not know.
+# Kernels without AVX-512 that OpenBLAS 0.3.21 may pick on an x86-64 CPU that has it: the generic
+# ones for CPUs its tables do not know, the AVX2 ones for AMD Zen 4/5.
 GENERIC_CORES = ("Prescott", "Core2", "Nehalem", "Katmai", "Coppermine", "Northwood", "Banias")
+AVX2_CORES = ("Haswell", "Zen")
 AVX512_CORE = "SkylakeX"
 _REEXEC_MARK = "TRANSFUSION_POSE_BLAS_REEXEC"
 
@@ -77,7 +80,7 @@ def blas_core():
 
 def fast_blas_core(core, flags):
     """The OPENBLAS_CORETYPE to set, or None where `core` is already right for the CPU."""
-    if core in GENERIC_CORES and "avx512f" in flags and "avx512bw" in flags:
+    if core in GENERIC_CORES + AVX2_CORES and "avx512f" in flags and "avx512bw" in flags:
         return AVX512_CORE
     return None
 
@@ -94,7 +97,7 @@ def reexec_with_fast_blas(argv=None, environ=None):
     choice = fast_blas_core(core, cpu_flags())
     if choice is None:
         return core
-    print(f"OpenBLAS chose its generic {core} kernels on this AVX-512 CPU; restarting with "
+    print(f"OpenBLAS chose its {core} kernels (no AVX-512) on this AVX-512 CPU; restarting with "
           f"OPENBLAS_CORETYPE={choice} (verified by test_cpu.py)", file=sys.stderr, flush=True)
     env = dict(environ, OPENBLAS_CORETYPE=choice, **{_REEXEC_MARK: "1"})
     argv = list(sys.argv if argv is None else argv)

@@ -45,9 +45,12 @@ def build_parser():
     p.add_argument("--steps", type=int, default=12000, help="step budget (LR decays are fractions of it)")
     p.add_argument("--batch-size", type=int, default=8,
                    help="view pairs per step (throughput is flat from 4 to 16 on 2 cores)")
-    p.add_argument("--precision", choices=("auto", "bf16", "fp32"), default="auto",
-                   help="auto: bf16 compute with fp32 master weights where the CPU has AMX-BF16 "
-                        "or AVX512-BF16, else fp32 (one line says which and why)")
+    p.add_argument("--precision", choices=("auto", "bf16", "fp32"), default="fp32",
+                   help="fp32 (default) | bf16: bf16 compute with fp32 master weights | auto: "
+                        "bf16 where the CPU has AMX-BF16 or AVX512-BF16. Not for real runs yet: "
+                        "on Debian's torch 1.13 the bf16 backward through the attention gives "
+                        "backbone gradients 10x too large and nearly orthogonal to fp32's, and a "
+                        "1500-step run got worse (MODEL_CARD.md)")
     p.add_argument("--dropout", type=float, default=0.1, help="residual/FFN dropout (official 0.1)")
     p.add_argument("--attention-dropout", type=float, default=0.0,
                    help="dropout on the attention maps (official 0.1; 0 by default: its masks "
@@ -200,6 +203,9 @@ def main(argv=None):
                                fusion=variant["fusion"], gpe=variant["gpe"], dropout=args.dropout)
     args.precision, precision_note = resolve_precision(args.precision)
     print(f"train.py: precision {precision_note}; OpenBLAS core {blas_core()}", flush=True)
+    if args.precision == "bf16" and args.benchmark <= 0:
+        print("train.py: warning: bf16 training gradients disagree with fp32 (see --help); "
+              "use it to measure speed, not to train a model", file=sys.stderr, flush=True)
     if args.benchmark > 0:
         return engine.benchmark(args, config)
     model = TransFusion(config)

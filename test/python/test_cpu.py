@@ -29,10 +29,11 @@ def test_resolve_precision():
         cpu.resolve_precision("fp16", amx)
 
 
-def test_fast_blas_core_only_for_generic_kernels_on_avx512():
+def test_fast_blas_core_only_for_kernels_without_avx512_on_avx512():
     assert cpu.fast_blas_core("Prescott", AVX512) == "SkylakeX"
+    assert cpu.fast_blas_core("Haswell", AVX512) == "SkylakeX"  # Zen 4/5: 2x measured on Zen 5
     assert cpu.fast_blas_core("SkylakeX", AVX512) is None
-    assert cpu.fast_blas_core("Haswell", AVX512) is None        # a real choice: keep it
+    assert cpu.fast_blas_core("Haswell", {"avx2"}) is None      # a real Haswell: keep it
     assert cpu.fast_blas_core("Prescott", {"avx2"}) is None     # no AVX-512: nothing better
 
 

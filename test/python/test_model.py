@@ -1,7 +1,10 @@
 """TransFusion model: official structure (keys, shapes, parameter count), PE, forward semantics."""
+import os
+
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from transfusion_pose.model import (IMAGENET_MEAN, IMAGENET_STD, TransFusion, TransFusionConfig,
                                     count_flops, preprocess_crops, randomize_weights,
@@ -479,3 +482,39 @@ def test_bf16_compute_matches_fp32_and_never_uses_conv_transpose(monkeypatch):
     with torch.no_grad():
         shifted, _ = compute(images, rays)
     assert (shifted - out).mean().item() == pytest.approx(1.0, abs=0.05)
+
+
+@pytest.mark.xfail(strict=True, reason="known defect of Debian's torch 1.13: with trained weights "
+                   "the bf16 backward through the attention gives backbone gradients several "
+                   "times too large and nearly orthogonal to fp32's, so train.py defaults to fp32; "
+                   "this test passes (and must then lose its xfail) once Bf16Compute is fixed")
+def test_bf16_training_gradients_agree_with_fp32_on_the_shipped_model():
+    from transfusion_pose.checkpoints import init_state
+    from transfusion_pose.losses import transfusion_loss, symmetric_epipolar_target
+    from transfusion_pose.precision import Bf16Compute
+    from transfusion_pose.skeleton import UNION_JOINTS
+    from transfusion_pose.targets import supervised_channels
+    from transfusion_pose.train_data import collate, make_example, make_sampler, sample_views
+    shipped = os.path.join(os.path.dirname(__file__), "..", "..", "models", "transfusion_pose.pt")
+    cfg = TransFusionConfig(image_size=128, channels=len(UNION_JOINTS), dropout=0.0)
+    master = TransFusion(cfg)
+    master.load_state_dict(init_state(shipped, cfg))
+    sampler = make_sampler(12345, 128, scale_jitter=0.0, shift_jitter=0.0)
+    sup = supervised_channels(cfg.channels, False)
+    b = collate([make_example(sample_views(sampler.sample(i)), 128, "pair", sup) for i in range(4)])
+    compute = Bf16Compute(master)
+
+    def gradients(forward):
+        master.zero_grad(set_to_none=True)
+        compute.train(True)
+        heatmaps, gpe_out = forward(b["images"], b["rays"])
+        field = symmetric_epipolar_target(b["rays_world"][:, 0], b["centres"][:, 0],
+                                          b["rays_world"][:, 1], b["centres"][:, 1], 10.0)
+        transfusion_loss(heatmaps, b["target"], b["weight"], gpe_out, field, 1.0)[0].backward()
+        if forward is compute:
+            compute.grads_to_master()
+        return master.reduce.weight.grad.flatten().clone()
+
+    bf16, fp32 = gradients(compute), gradients(master)
+    assert F.cosine_similarity(bf16, fp32, dim=0) > 0.9
+    assert 0.8 < float(bf16.norm() / fp32.norm()) < 1.25
