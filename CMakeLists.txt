@@ -32,7 +32,7 @@ catkin_package(
 
 set(TP_WARNINGS -Wall -Wextra -Wpedantic)
 
-# ROS-free core: geometry, crops, GPE rays, epipolar field, network runner, decoding,
+# ROS-free core: geometry, crops, GPE rays, network runner, decoding,
 # triangulation, skeleton, rig files, pipeline. Deliberately without catkin include dirs.
 file(GLOB TP_CORE_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/core/*.cpp)
 add_library(transfusion_pose_core ${TP_CORE_SOURCES})
@@ -71,6 +71,42 @@ foreach(tool_source ${TP_TOOL_SOURCES})
 endforeach()
 
 if(CATKIN_ENABLE_TESTING)
+  # Fixtures of the gtests that need exported models, written at build time by the Python package
+  # (so no gtest runs Python): test_network's parity fixture (a seeded export of both graphs, its
+  # inputs and PyTorch eager's heatmaps), test_pipeline's seeded world- and pair-frame exports.
+  set(TP_FIXTURES ${CMAKE_BINARY_DIR}/test_fixtures)
+  file(MAKE_DIRECTORY ${TP_FIXTURES})
+  file(GLOB TP_PY_PACKAGE CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/transfusion_pose/*.py)
+  set(TP_PY ${CMAKE_COMMAND} -E env PYTHONPATH=${PROJECT_SOURCE_DIR}/src MALLOC_MMAP_MAX_=0
+      MALLOC_TRIM_THRESHOLD_=4294967295 ${PYTHON_EXECUTABLE})
+  set(TP_FIXTURE_OUTPUTS)
+  foreach(graph fast reference)
+    set(out ${TP_FIXTURES}/network/${graph})
+    add_custom_command(
+      OUTPUT ${out}/fixture.json
+      COMMAND ${TP_PY} -m transfusion_pose.benchmark_eager --write-fixture ${out} --graph ${graph}
+              --image-size 64 --seed 3 > ${TP_FIXTURES}/network_${graph}.log 2>&1
+      WORKING_DIRECTORY ${TP_FIXTURES}
+      DEPENDS ${TP_PY_PACKAGE}
+      COMMENT "test fixture: network parity (${graph} graph)")
+    list(APPEND TP_FIXTURE_OUTPUTS ${out}/fixture.json)
+  endforeach()
+  set(TP_GPE_FRAME_world "")  # the exporter's default
+  set(TP_GPE_FRAME_pair --gpe-frame pair)
+  foreach(frame world pair)
+    set(out ${TP_FIXTURES}/pipeline/${frame}.pt)
+    add_custom_command(
+      OUTPUT ${out}
+      COMMAND ${CMAKE_COMMAND} -E make_directory ${TP_FIXTURES}/pipeline
+      COMMAND ${TP_PY} ${PROJECT_SOURCE_DIR}/scripts/export_model.py --image-size 64 --seed 5
+              ${TP_GPE_FRAME_${frame}} --out ${out} > ${TP_FIXTURES}/pipeline_${frame}.log 2>&1
+      WORKING_DIRECTORY ${TP_FIXTURES}
+      DEPENDS ${TP_PY_PACKAGE} ${PROJECT_SOURCE_DIR}/scripts/export_model.py
+      COMMENT "test fixture: pipeline export (${frame} GPE frame)")
+    list(APPEND TP_FIXTURE_OUTPUTS ${out})
+  endforeach()
+  add_custom_target(${PROJECT_NAME}_test_fixtures DEPENDS ${TP_FIXTURE_OUTPUTS})
+
   # gtests of the core, one per file.
   file(GLOB TP_CORE_TESTS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/test/core/test_*.cpp)
   foreach(test_source ${TP_CORE_TESTS})
@@ -79,9 +115,15 @@ if(CATKIN_ENABLE_TESTING)
     if(TARGET ${test_name})
       target_compile_options(${test_name} PRIVATE ${TP_WARNINGS})
       target_compile_definitions(${test_name} PRIVATE
-                                 TRANSFUSION_POSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+                                 TRANSFUSION_POSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                 TRANSFUSION_POSE_TEST_FIXTURES="${TP_FIXTURES}")
+      target_include_directories(${test_name} PRIVATE ${PROJECT_SOURCE_DIR}/src/tools)  # raw_floats.h
       # gtest_main: the test files hold only TESTs.
       target_link_libraries(${test_name} transfusion_pose_core gtest_main)
+      add_dependencies(${test_name} ${PROJECT_NAME}_test_fixtures)
+      # Freed tensor memory stays resident, as in the tools and the launch file's manager.
+      set_tests_properties(_ctest_${PROJECT_NAME}_gtest_${test_name} PROPERTIES ENVIRONMENT
+                           "MALLOC_MMAP_MAX_=0;MALLOC_TRIM_THRESHOLD_=4294967295")
     endif()
   endforeach()
 
@@ -119,9 +161,7 @@ if(TARGET transfusion_pose_nodelets)
           ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
           LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION})
 endif()
-# raw_floats.h reads the fixtures of the tests and benchmark_network: not part of the API.
-install(DIRECTORY include/${PROJECT_NAME}/ DESTINATION ${CATKIN_PACKAGE_INCLUDE_DESTINATION}
-        PATTERN "raw_floats.h" EXCLUDE)
+install(DIRECTORY include/${PROJECT_NAME}/ DESTINATION ${CATKIN_PACKAGE_INCLUDE_DESTINATION})
 install(FILES nodelet_plugins.xml DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
 install(DIRECTORY launch config DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
 if(EXISTS ${PROJECT_SOURCE_DIR}/models)

@@ -13,7 +13,7 @@ class Crop {
  public:
   Crop() = default;
   // Throws std::invalid_argument for a non-finite centre, side <= 0 or size <= 0.
-  Crop(const Eigen::Vector2d& center, double side, int size);
+  Crop(const Eigen::Vector2d& centre, double side, int size);
 
   // Reference box rule (H36M-Toolbox _infer_box, in metres): corners root+(-1.0,-0.9) and
   // root+(+1.0,+1.1) in camera x,y at the root's depth, pinhole-projected; centre = midpoint,
@@ -22,7 +22,7 @@ class Crop {
   // Square crop of side max(width, height) centred on the image (fallback before any tracking).
   static Crop fullFrame(int width, int height, int size);
 
-  const Eigen::Vector2d& center() const { return center_; }
+  const Eigen::Vector2d& centre() const { return centre_; }
   double side() const { return side_; }
   double scale() const { return side_ / 200.0; }
   int size() const { return size_; }
@@ -39,7 +39,7 @@ class Crop {
   void warp(const cv::Mat& image, cv::Mat& out) const;
 
  private:
-  Eigen::Vector2d center_ = Eigen::Vector2d::Zero();
+  Eigen::Vector2d centre_ = Eigen::Vector2d::Zero();
   double side_ = 200.0;
   int size_ = 256;
 };

@@ -81,9 +81,4 @@ class Network {
   std::unique_ptr<Impl> impl_;
 };
 
-// mallopt(M_MMAP_MAX, 0) and mallopt(M_TRIM_THRESHOLD, INT_MAX): freed tensor memory stays in the
-// process, so large activations are not page-faulted in again on every inference (~3.4 ms/MiB on
-// the reference VM). Call once at process start, before any large allocation.
-void keepLargeAllocationsResident();
-
 }  // namespace transfusion_pose

@@ -4,7 +4,6 @@
 // steps, so the offline and the live graph run the same code.
 #pragma once
 
-#include <Eigen/Geometry>
 #include <array>
 #include <memory>
 #include <opencv2/core.hpp>
@@ -75,17 +74,6 @@ class PairFusion {
   std::array<std::vector<float>, 2> heatmaps_;
   StageTimes times_;
 };
-
-// The triangulation step over every view that has 2D joints. Unlike triangulateSkeleton it never
-// throws for fewer than two views: it returns an invalid skeleton. The root falls back to the hip
-// midpoint when the root joint itself could not be triangulated.
-Skeleton3DEstimate triangulateViews(const std::vector<View2D>& views,
-                                    const TriangulationOptions& options);
-
-// REP-155 body frame of a skeleton: origin at the hip midpoint (the root joint when a hip is
-// missing), z up along root -> neck, x forward (out of the chest), y to the body's left. Falls back
-// to the world axes when the hips/neck are missing or degenerate.
-Eigen::Isometry3d bodyPose(const Skeleton3DEstimate& skeleton);
 
 struct PipelineOptions {
   PairFusionOptions fusion;

@@ -4,6 +4,8 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <string>
 #include <vector>
 
 #include "transfusion_pose/camera_model.h"
@@ -26,6 +28,11 @@ struct TriangulationOptions {
   double max_reprojection_error = 20.0;
   int min_views = 2;
 };
+
+// "weighted" / "official", as the ~view_rule parameter names them. parseViewRule
+// throws std::invalid_argument naming view_rule for any other name.
+TriangulationOptions::ViewRule parseViewRule(const std::string& name);
+const char* viewRuleName(TriangulationOptions::ViewRule rule);
 
 struct View2D {
   const CameraModel* camera = nullptr;
@@ -62,5 +69,16 @@ TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& camera
 // counts.
 Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& views,
                                        const TriangulationOptions& options);
+
+// The triangulation step over every view that has 2D joints. Unlike triangulateSkeleton it never
+// throws for fewer than two views: it returns an invalid skeleton. The root falls back to the hip
+// midpoint when the root joint itself could not be triangulated.
+Skeleton3DEstimate triangulateViews(const std::vector<View2D>& views,
+                                    const TriangulationOptions& options);
+
+// REP-155 body frame of a skeleton: origin at the hip midpoint (the root joint when a hip is
+// missing), z up along root -> neck, x forward (out of the chest), y to the body's left. Falls back
+// to the world axes when the hips/neck are missing or degenerate.
+Eigen::Isometry3d bodyPose(const Skeleton3DEstimate& skeleton);
 
 }  // namespace transfusion_pose

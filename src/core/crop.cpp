@@ -17,12 +17,12 @@ constexpr double kBoxLeft = -1.0, kBoxTop = -0.9, kBoxRight = 1.0, kBoxBottom = 
 // The official get_affine_transform(center, scale, rot=0, (size, size)) point triples: centre,
 // half a side above it, and the right-angle corner; float32 as in the original, which makes the
 // matrix differ from the closed form by ~3e-5 px (kept on purpose for bit compatibility).
-void pointTriples(const Eigen::Vector2d& center, double scale, int size, cv::Point2f src[3],
+void pointTriples(const Eigen::Vector2d& centre, double scale, int size, cv::Point2f src[3],
                   cv::Point2f dst[3]) {
   const double half_src = scale * kPixelsPerScaleUnit * 0.5;
   const float half_dst = static_cast<float>(size * 0.5);
-  src[0] = cv::Point2f(static_cast<float>(center.x()), static_cast<float>(center.y()));
-  src[1] = cv::Point2f(static_cast<float>(center.x()), static_cast<float>(center.y() - half_src));
+  src[0] = cv::Point2f(static_cast<float>(centre.x()), static_cast<float>(centre.y()));
+  src[1] = cv::Point2f(static_cast<float>(centre.x()), static_cast<float>(centre.y() - half_src));
   // get_3rd_point(a, b) = b + (-(a - b).y, (a - b).x), evaluated in float32.
   const cv::Point2f d = src[0] - src[1];
   src[2] = src[1] + cv::Point2f(-d.y, d.x);
@@ -45,9 +45,9 @@ Eigen::Vector2d apply(const cv::Matx23d& m, const Eigen::Vector2d& p) {
 
 }  // namespace
 
-Crop::Crop(const Eigen::Vector2d& center, double side, int size)
-    : center_(center), side_(side), size_(size) {
-  if (!center.allFinite()) throw std::invalid_argument("Crop: center must be finite");
+Crop::Crop(const Eigen::Vector2d& centre, double side, int size)
+    : centre_(centre), side_(side), size_(size) {
+  if (!centre.allFinite()) throw std::invalid_argument("Crop: centre must be finite");
   if (!std::isfinite(side) || side <= 0)
     throw std::invalid_argument("Crop: side must be a positive number of pixels, got " +
                                 std::to_string(side));
@@ -81,18 +81,18 @@ Crop Crop::fullFrame(int width, int height, int size) {
 }
 
 cv::Rect2d Crop::box() const {
-  return cv::Rect2d(center_.x() - 0.5 * side_, center_.y() - 0.5 * side_, side_, side_);
+  return cv::Rect2d(centre_.x() - 0.5 * side_, centre_.y() - 0.5 * side_, side_, side_);
 }
 
 cv::Matx23d Crop::affine() const {
   cv::Point2f src[3], dst[3];
-  pointTriples(center_, scale(), size_, src, dst);
+  pointTriples(centre_, scale(), size_, src, dst);
   return toMatx(cv::getAffineTransform(src, dst));
 }
 
 cv::Matx23d Crop::inverseAffine() const {
   cv::Point2f src[3], dst[3];
-  pointTriples(center_, scale(), size_, src, dst);
+  pointTriples(centre_, scale(), size_, src, dst);
   return toMatx(cv::getAffineTransform(dst, src));
 }
 

@@ -62,8 +62,8 @@ std::vector<Joint2D> decodeHeatmaps(const float* heatmaps, int channels, int hei
           y += parabolaOffset(map[best - width], peak, map[best + width]);
       }
     }
-    joint.x = crop.center().x() + (x - 0.5 * width) * pixels_per_cell;
-    joint.y = crop.center().y() + (y - 0.5 * height) * pixels_per_cell;
+    joint.x = crop.centre().x() + (x - 0.5 * width) * pixels_per_cell;
+    joint.y = crop.centre().y() + (y - 0.5 * height) * pixels_per_cell;
   }
   return joints;
 }

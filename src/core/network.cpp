@@ -2,12 +2,10 @@
 #include "transfusion_pose/network.h"
 
 #include <ATen/Parallel.h>
-#include <malloc.h>
 #include <torch/script.h>
 
 #include <algorithm>
 #include <chrono>
-#include <climits>
 #include <cstring>
 #include <fstream>
 #include <mutex>
@@ -372,11 +370,6 @@ void Network::run(const std::array<cv::Mat, 2>& crops, const std::array<cv::Mat,
     std::memcpy(heatmaps[v].data(), src + v * per_view, per_view * sizeof(float));
   }
   d.times.inference_ms = msSince(t1);
-}
-
-void keepLargeAllocationsResident() {
-  mallopt(M_MMAP_MAX, 0);
-  mallopt(M_TRIM_THRESHOLD, INT_MAX);
 }
 
 }  // namespace transfusion_pose

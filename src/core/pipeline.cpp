@@ -93,52 +93,6 @@ size_t countNonFinite(const std::vector<float>& values) {
   return n;
 }
 
-Skeleton3DEstimate triangulateViews(const std::vector<View2D>& views,
-                                    const TriangulationOptions& options) {
-  Skeleton3DEstimate skeleton;
-  skeleton.joints.assign(kNumJoints, TriangulatedJoint());
-  std::vector<View2D> usable;
-  for (const View2D& view : views)
-    if (view.camera != nullptr && static_cast<int>(view.joints.size()) == kNumJoints)
-      usable.push_back(view);
-  if (usable.size() < 2) return skeleton;
-  skeleton = triangulateSkeleton(usable, options);
-  const int root = jointIndex("root"), rhip = jointIndex("rhip"), lhip = jointIndex("lhip");
-  if (!skeleton.joints[root].valid && skeleton.joints[rhip].valid && skeleton.joints[lhip].valid) {
-    skeleton.root = 0.5 * (skeleton.joints[rhip].position + skeleton.joints[lhip].position);
-    skeleton.valid = true;
-  } else if (skeleton.joints[root].valid) {
-    skeleton.root = skeleton.joints[root].position;
-    skeleton.valid = true;
-  }
-  return skeleton;
-}
-
-Eigen::Isometry3d bodyPose(const Skeleton3DEstimate& skeleton) {
-  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
-  if (static_cast<int>(skeleton.joints.size()) != kNumJoints) return pose;
-  const auto& j = skeleton.joints;
-  const int rhip = jointIndex("rhip"), lhip = jointIndex("lhip"), neck = jointIndex("neck");
-  const bool hips = j[rhip].valid && j[lhip].valid;
-  const Eigen::Vector3d origin =
-      hips ? Eigen::Vector3d(0.5 * (j[rhip].position + j[lhip].position)) : skeleton.root;
-  pose.translation() = origin;
-  if (!hips || !j[neck].valid) return pose;
-  const Eigen::Vector3d up = j[neck].position - origin;
-  const Eigen::Vector3d left = j[lhip].position - j[rhip].position;
-  if (up.norm() < 1e-6 || left.norm() < 1e-6) return pose;
-  const Eigen::Vector3d z = up.normalized();
-  const Eigen::Vector3d y_raw = left - left.dot(z) * z;  // hips are not exactly orthogonal to up
-  if (y_raw.norm() < 1e-6) return pose;
-  const Eigen::Vector3d y = y_raw.normalized();
-  Eigen::Matrix3d rotation;
-  rotation.col(0) = y.cross(z);  // forward: right-handed with y left and z up
-  rotation.col(1) = y;
-  rotation.col(2) = z;
-  pose.linear() = rotation;
-  return pose;
-}
-
 std::vector<std::pair<int, int>> pairIndices(const Rig& rig) {
   std::vector<std::pair<int, int>> out;
   for (const auto& pair : rig.pairs) {

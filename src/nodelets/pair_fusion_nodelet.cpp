@@ -102,7 +102,6 @@ void PairFusionNodelet::shutdown() {
 }
 
 void PairFusionNodelet::start() {
-  keepLargeAllocationsResident();
   quietTimeJumpLoggers();
   ros::NodeHandle& nh = getNodeHandle();
   ros::NodeHandle& pnh = getPrivateNodeHandle();

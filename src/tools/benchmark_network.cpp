@@ -30,8 +30,9 @@
 #include <string>
 #include <vector>
 
+#include "allocator.h"
+#include "raw_floats.h"
 #include "transfusion_pose/network.h"
-#include "transfusion_pose/raw_floats.h"
 
 namespace fs = std::filesystem;
 using transfusion_pose::Network;

@@ -21,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "allocator.h"
 #include "cli.h"
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/evaluation.h"

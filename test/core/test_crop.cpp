@@ -44,8 +44,8 @@ CameraModel testCamera() {
 
 TEST(Crop, ReferenceAffineOfTheS9SyntheticRoot) {
   const Crop crop = s9RootCrop(256);
-  EXPECT_NEAR(crop.center().x(), 518.02, 5e-3);
-  EXPECT_NEAR(crop.center().y(), 455.64, 5e-3);
+  EXPECT_NEAR(crop.centre().x(), 518.02, 5e-3);
+  EXPECT_NEAR(crop.centre().y(), 455.64, 5e-3);
   EXPECT_NEAR(crop.scale(), 2.2151, 5e-5);
   const cv::Matx23d A = crop.affine();
   EXPECT_NEAR(A(0, 0), 0.5778568, 2e-4);
@@ -109,7 +109,7 @@ TEST(Crop, RoundTripAndCornerConvention) {
   // Crop (0,0) is the box's top-left corner, crop (size/2, size/2) the centre.
   EXPECT_LT((crop.toImage({0, 0}) - Eigen::Vector2d(518.02 - 221.51, 455.64 - 221.51)).norm(),
             1e-3);
-  EXPECT_LT((crop.toImage({128, 128}) - crop.center()).norm(), 1e-3);
+  EXPECT_LT((crop.toImage({128, 128}) - crop.centre()).norm(), 1e-3);
   const cv::Rect2d box = crop.box();
   EXPECT_NEAR(box.x, 518.02 - 221.51, 1e-9);
   EXPECT_NEAR(box.width, 443.02, 1e-9);
@@ -128,13 +128,13 @@ TEST(Crop, FromRootFollowsTheBoxRule) {
   const double u1 = fx * (r.x() + 1.0) / r.z() + 512.541504956548;
   const double v0 = fy * (r.y() - 0.9) / r.z() + 515.4514869776;
   const double v1 = fy * (r.y() + 1.1) / r.z() + 515.4514869776;
-  EXPECT_NEAR(crop.center().x(), 0.5 * (u0 + u1), 1e-9);
-  EXPECT_NEAR(crop.center().y(), 0.5 * (v0 + v1), 1e-9);
+  EXPECT_NEAR(crop.centre().x(), 0.5 * (u0 + u1), 1e-9);
+  EXPECT_NEAR(crop.centre().y(), 0.5 * (v0 + v1), 1e-9);
   EXPECT_NEAR(crop.side(), u1 - u0, 1e-9);
   EXPECT_NEAR(crop.side(), 2.0 * fx / r.z(), 1e-9);
   EXPECT_EQ(crop.size(), 256);
   // The centre sits 0.1 m below the root (box is 0.9 up, 1.1 down).
-  EXPECT_NEAR(crop.center().y(), fy * (r.y() + 0.1) / r.z() + 515.4514869776, 1e-9);
+  EXPECT_NEAR(crop.centre().y(), fy * (r.y() + 0.1) / r.z() + 515.4514869776, 1e-9);
 }
 
 TEST(Crop, FromRootRejectsRootBehindCamera) {
@@ -151,8 +151,8 @@ TEST(Crop, FromRootRejectsRootBehindCamera) {
 
 TEST(Crop, FullFrame) {
   const Crop crop = Crop::fullFrame(1000, 1002, 256);
-  EXPECT_NEAR(crop.center().x(), 500.0, 1e-12);
-  EXPECT_NEAR(crop.center().y(), 501.0, 1e-12);
+  EXPECT_NEAR(crop.centre().x(), 500.0, 1e-12);
+  EXPECT_NEAR(crop.centre().y(), 501.0, 1e-12);
   EXPECT_NEAR(crop.side(), 1002.0, 1e-12);
   EXPECT_LT((crop.toImage({128, 128}) - Eigen::Vector2d(500, 501)).norm(), 1e-3);
   EXPECT_THROW(Crop::fullFrame(0, 10, 256), std::invalid_argument);

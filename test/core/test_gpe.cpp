@@ -140,7 +140,7 @@ TEST(Gpe, PairFrameRaysInvariantToGlobalRigidMotion) {
     const CameraModel cam2 = moved(cam, G);
     const Crop crop = Crop::fromRoot(cam, kRoot, 256);
     const Crop crop2 = Crop::fromRoot(cam2, G * kRoot, 256);
-    EXPECT_LT((crop.center() - crop2.center()).norm(), 1e-9);
+    EXPECT_LT((crop.centre() - crop2.centre()).norm(), 1e-9);
     cv::Mat pair, pair2, world, world2;
     cropRays(cam, crop, 8, M, pair);
     cropRays(cam2, crop2, 8, M2, pair2);

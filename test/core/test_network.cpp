@@ -1,12 +1,12 @@
 // Parity of the C++ runner with PyTorch eager on a seeded small model, plus load errors.
-// The fixture (export + inputs + eager heatmaps) is generated at test time by
-// `python3 -m transfusion_pose.benchmark_eager --write-fixture`.
+// The fixture (export + inputs + eager heatmaps, both graphs) is generated at build time by
+// `python3 -m transfusion_pose.benchmark_eager --write-fixture` into build/test_fixtures/network
+// (CMakeLists.txt), so the test itself runs no Python.
 #include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -14,8 +14,8 @@
 #include <string>
 #include <vector>
 
+#include "raw_floats.h"
 #include "transfusion_pose/network.h"
-#include "transfusion_pose/raw_floats.h"
 
 namespace fs = std::filesystem;
 using transfusion_pose::Network;
@@ -42,34 +42,27 @@ std::string validMetadataJson() {
 class NetworkParity : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    transfusion_pose::keepLargeAllocationsResident();
+    // Scratch files of the tests (a garbage model), apart from the fixture.
     dir_ = fs::temp_directory_path() / ("tp_network_" + std::to_string(::getpid()));
+    fs::create_directories(dir_);
+    // Both exported graphs: the oneDNN-rewritten default and the model's own forward
+    // (--image-size 64 = kImageSize, --seed 3).
+    fixtures_ = fs::path(TRANSFUSION_POSE_TEST_FIXTURES) / "network";
     fixture_rc_ = 0;
-    // Both exported graphs: the oneDNN-rewritten default and the model's own forward.
-    for (const char* graph : {"fast", "reference"}) {
-      const fs::path dir = dir_ / graph;
-      fs::create_directories(dir);
-      const std::string cmd = std::string("cd '") + dir.string() + "' && PYTHONPATH='" +
-                              TRANSFUSION_POSE_SOURCE_DIR +
-                              "/src' MALLOC_MMAP_MAX_=0 "
-                              "MALLOC_TRIM_THRESHOLD_=4294967295 /usr/bin/python3 -m "
-                              "transfusion_pose.benchmark_eager --write-fixture '" +
-                              dir.string() + "' --graph " + graph + " --image-size " +
-                              std::to_string(kImageSize) + " --seed 3 > fixture.log 2>&1";
-      if (std::system(cmd.c_str()) != 0) fixture_rc_ = 1;
-    }
+    for (const char* graph : {"fast", "reference"})
+      if (!fs::exists(fixtures_ / graph / "fixture.json")) fixture_rc_ = 1;
   }
   static void TearDownTestSuite() {
     std::error_code ec;
     fs::remove_all(dir_, ec);
   }
   void SetUp() override {
-    ASSERT_EQ(fixture_rc_, 0) << "fixture generation failed, see fixture.log in " << dir_;
+    ASSERT_EQ(fixture_rc_, 0) << "no fixture in " << fixtures_ << " (make tests writes it)";
   }
 
   // Runs the C++ network on the fixture inputs and compares with the eager heatmaps.
   void expectParity(const std::string& graph, const Network::Options& options) {
-    const fs::path dir = dir_ / graph;
+    const fs::path dir = fixtures_ / graph;
     Network net((dir / "model.pt").string(), options);
     const NetworkMetadata& m = net.metadata();
     ASSERT_EQ(m.image_size, kImageSize);
@@ -124,11 +117,11 @@ class NetworkParity : public ::testing::Test {
     }
   }
 
-  static fs::path dir_;
+  static fs::path dir_, fixtures_;
   static int fixture_rc_;
 };
 
-fs::path NetworkParity::dir_;
+fs::path NetworkParity::dir_, NetworkParity::fixtures_;
 int NetworkParity::fixture_rc_ = -1;
 
 TEST_F(NetworkParity, FastGraphMatchesEagerWithOptimizeForInference) {
@@ -158,7 +151,7 @@ TEST_F(NetworkParity, Bf16IsCloseToEagerFp32) {
   Network::Options options;
   options.precision = transfusion_pose::Precision::kBFloat16;
   options.warmup_runs = 1;
-  const fs::path dir = dir_ / "fast";
+  const fs::path dir = fixtures_ / "fast";
   Network net((dir / "model.pt").string(), options);
   std::array<cv::Mat, 2> crops, rays;
   const std::vector<float> ray_data = transfusion_pose::readRawFloats(dir / "rays.bin");
@@ -200,7 +193,7 @@ TEST(NetworkPrecision, ParsesNamesAndReportsTheCpu) {
 TEST_F(NetworkParity, RejectsWrongInputs) {
   Network::Options options;
   options.warmup_runs = 1;
-  Network net((dir_ / "fast" / "model.pt").string(), options);
+  Network net((fixtures_ / "fast" / "model.pt").string(), options);
   std::array<cv::Mat, 2> crops{cv::Mat(64, 64, CV_8UC3, cv::Scalar(1, 2, 3)),
                                cv::Mat(32, 64, CV_8UC3, cv::Scalar(1, 2, 3))};
   std::array<cv::Mat, 2> rays{cv::Mat(64, 3, CV_32FC1, cv::Scalar(0.577f)),

@@ -59,8 +59,8 @@ TEST(Parity, GeometryMatchesTheSharedFixture) {
                                                              cj["center"][1].get<double>()),
                                              cj["side"].get<double>(), size);
         const std::string what = where + " " + cam.name() + " " + cj["kind"].get<std::string>();
-        EXPECT_NEAR(crop.center().x(), cj["center"][0].get<double>(), 1e-9) << what;
-        EXPECT_NEAR(crop.center().y(), cj["center"][1].get<double>(), 1e-9) << what;
+        EXPECT_NEAR(crop.centre().x(), cj["center"][0].get<double>(), 1e-9) << what;
+        EXPECT_NEAR(crop.centre().y(), cj["center"][1].get<double>(), 1e-9) << what;
         EXPECT_NEAR(crop.side(), cj["side"].get<double>(), 1e-9) << what;
         const cv::Matx23d A = crop.affine();
         for (int r = 0; r < 2; ++r)

@@ -1,11 +1,9 @@
-// The ROS-free pipeline: PairFusion on a seeded random 64-px export (exported at test time through
-// scripts/export_model.py), the triangulation step, the body frame, the crop policy and the pose
-// file / evaluation maths.
+// The ROS-free pipeline: PairFusion on a seeded random 64-px export (exported at build time through
+// scripts/export_model.py into build/test_fixtures/pipeline, CMakeLists.txt), the triangulation
+// step, the body frame, the crop policy and the pose file / evaluation maths.
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <cmath>
-#include <cstdlib>
 #include <filesystem>
 #include <limits>
 #include <memory>
@@ -100,19 +98,9 @@ cv::Mat syntheticImage(int seed) {
 class PipelineNetwork : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    tp::keepLargeAllocationsResident();
-    dir_ = fs::temp_directory_path() / ("tp_pipeline_" + std::to_string(::getpid()));
-    fs::create_directories(dir_);
-    const std::string exporter = std::string(
-                                     "MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=4294967295 "
-                                     "/usr/bin/python3 '") +
-                                 TRANSFUSION_POSE_SOURCE_DIR + "/scripts/export_model.py' " +
-                                 "--image-size " + std::to_string(kImageSize) + " --seed 5 ";
-    const std::string cmd = exporter + "--out '" + (dir_ / "world.pt").string() + "' > '" +
-                            (dir_ / "export.log").string() + "' 2>&1 && " + exporter +
-                            "--gpe-frame pair --out '" + (dir_ / "pair.pt").string() + "' >> '" +
-                            (dir_ / "export.log").string() + "' 2>&1";
-    export_rc_ = std::system(cmd.c_str());
+    // --image-size 64 (kImageSize) --seed 5, world and pair GPE frames.
+    dir_ = fs::path(TRANSFUSION_POSE_TEST_FIXTURES) / "pipeline";
+    export_rc_ = fs::exists(dir_ / "world.pt") && fs::exists(dir_ / "pair.pt") ? 0 : 1;
     if (export_rc_ == 0) {
       tp::Network::Options options;
       options.warmup_runs = 1;
@@ -123,11 +111,9 @@ class PipelineNetwork : public ::testing::Test {
   static void TearDownTestSuite() {
     world_net_.reset();
     pair_net_.reset();
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
   }
   void SetUp() override {
-    ASSERT_EQ(export_rc_, 0) << "model export failed, see " << (dir_ / "export.log");
+    ASSERT_EQ(export_rc_, 0) << "no exports in " << dir_ << " (make tests writes them)";
     for (int i = 0; i < 4; ++i) images_.push_back(syntheticImage(10 + i));
   }
 
@@ -210,7 +196,7 @@ TEST_F(PipelineNetwork, PairFrameModelIsInvariantToMovingTheWorldFrame) {
   const Eigen::Vector3d root(0, 0, 0.95);
   const auto in_base = views(base, root);
   const auto in_shifted = views(shifted, moved * root);
-  ASSERT_NEAR(in_base[1].crop.center().x(), in_shifted[1].crop.center().x(), 1e-6);
+  ASSERT_NEAR(in_base[1].crop.centre().x(), in_shifted[1].crop.centre().x(), 1e-6);
 
   tp::PairFusionOptions options;
   options.keep_heatmaps = true;
@@ -366,7 +352,7 @@ TEST(CropPolicy, FullFrameThenFeedbackThenRoiWithTimeouts) {
   const tp::Crop first = policy.choose(cameras[0], kImageSize, 10.0, &source);
   EXPECT_EQ(source, tp::CropSource::kFullFrame);
   EXPECT_DOUBLE_EQ(first.side(), kWidth);
-  EXPECT_DOUBLE_EQ(first.center().x(), kWidth / 2.0);
+  EXPECT_DOUBLE_EQ(first.centre().x(), kWidth / 2.0);
 
   const Eigen::Vector3d root(0.1, 0.2, 0.95);
   policy.setRoot(root, 10.0);
@@ -374,7 +360,7 @@ TEST(CropPolicy, FullFrameThenFeedbackThenRoiWithTimeouts) {
   EXPECT_EQ(source, tp::CropSource::kFeedback);
   const tp::Crop expected = tp::Crop::fromRoot(cameras[0], root, kImageSize);
   EXPECT_DOUBLE_EQ(feedback.side(), expected.side());
-  EXPECT_DOUBLE_EQ(feedback.center().y(), expected.center().y());
+  EXPECT_DOUBLE_EQ(feedback.centre().y(), expected.centre().y());
 
   policy.choose(cameras[0], kImageSize, 10.6, &source);  // track too old
   EXPECT_EQ(source, tp::CropSource::kFullFrame);
@@ -385,8 +371,8 @@ TEST(CropPolicy, FullFrameThenFeedbackThenRoiWithTimeouts) {
   const tp::Crop roi = policy.choose(cameras[0], kImageSize, 10.1, &source);
   EXPECT_EQ(source, tp::CropSource::kRoi);
   EXPECT_DOUBLE_EQ(roi.side(), 90.0);
-  EXPECT_DOUBLE_EQ(roi.center().x(), 55.0);
-  EXPECT_DOUBLE_EQ(roi.center().y(), 50.0);
+  EXPECT_DOUBLE_EQ(roi.centre().x(), 55.0);
+  EXPECT_DOUBLE_EQ(roi.centre().y(), 50.0);
   policy.choose(cameras[1], kImageSize, 10.1, &source);  // other camera: feedback
   EXPECT_EQ(source, tp::CropSource::kFeedback);
   policy.choose(cameras[0], kImageSize, 10.3, &source);  // ROI stale, track fresh
