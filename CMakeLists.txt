@@ -10,7 +10,7 @@ endif()
 set(ROS_DEPS
   roscpp nodelet pluginlib std_msgs sensor_msgs geometry_msgs visualization_msgs diagnostic_msgs
   diagnostic_updater image_transport message_filters cv_bridge image_geometry
-  camera_calibration_parsers tf2 tf2_ros tf2_eigen tf2_geometry_msgs tf2_msgs)
+  camera_calibration_parsers tf2 tf2_ros tf2_eigen tf2_geometry_msgs tf2_msgs dynamic_reconfigure)
 
 find_package(catkin REQUIRED COMPONENTS ${ROS_DEPS} message_generation)
 find_package(Eigen3 REQUIRED)
@@ -23,6 +23,9 @@ catkin_python_setup()
 
 add_message_files(FILES Keypoints2D.msg Skeleton3D.msg)
 generate_messages(DEPENDENCIES std_msgs sensor_msgs geometry_msgs)
+# The run-time tunable parameters of the two nodelets; their defaults come from the C++ option
+# structs through cfg/parameters.py (README "Parameters").
+generate_dynamic_reconfigure_options(cfg/PairFusion.cfg cfg/Triangulation.cfg)
 
 catkin_package(
   INCLUDE_DIRS include
@@ -52,7 +55,7 @@ if(TP_NODELET_SOURCES)
   target_compile_options(transfusion_pose_nodelets PRIVATE ${TP_WARNINGS})
   target_link_libraries(transfusion_pose_nodelets transfusion_pose_core ${catkin_LIBRARIES})
   add_dependencies(transfusion_pose_nodelets ${PROJECT_NAME}_generate_messages_cpp
-                   ${catkin_EXPORTED_TARGETS})
+                   ${PROJECT_NAME}_gencfg ${catkin_EXPORTED_TARGETS})
 endif()
 
 # Command-line tools (offline_pipeline, benchmark_network, ...): one executable per file, in the

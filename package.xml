@@ -24,6 +24,7 @@
   <depend>visualization_msgs</depend>
   <depend>diagnostic_msgs</depend>
   <depend>diagnostic_updater</depend>
+  <depend>dynamic_reconfigure</depend>
   <depend>image_transport</depend>
   <depend>message_filters</depend>
   <depend>cv_bridge</depend>

@@ -20,14 +20,14 @@
   <!-- Defaults of one space: roslaunch lists an empty default as a required argument. -->
   <arg name="bond" default=" " doc="extra nodelet load flags, e.g. --no-bond (tests)"/>
   <arg name="publish_rig_tf" default="true" doc="publish the rig's camera poses as static TF"/>
-  <arg name="threads" default="2" doc="torch intra-op threads of the pair nodelet"/>
-  <arg name="precision" default="fp32" doc="network precision: fp32, bf16 or auto"/>
-  <arg name="use_roi" default="false"
-       doc="crop from the /CAMERA/roi person boxes of a bag written with make_test_bag.py --roi"/>
-  <arg name="max_wait" default="0.15" doc="triangulation: wait this long for missing views, s"/>
-  <arg name="camera_timeout" default="1.0" doc="a camera silent this long is not waited for, s"/>
-  <arg name="sync_check_period" default="15.0"
-       doc="warn when a pair's inputs never synchronise, every this many s"/>
+  <arg name="threads" default=" " doc="torch intra-op threads of the pair nodelet (empty: the nodelet's default)"/>
+  <arg name="precision" default=" " doc="network precision: fp32, bf16 or auto (empty: the nodelet's default)"/>
+  <arg name="use_roi" default=" "
+       doc="crop from the /CAMERA/roi person boxes of a bag written with make_test_bag.py --roi (empty: the nodelet's default)"/>
+  <arg name="max_wait" default=" " doc="triangulation: wait this long for missing views, s (empty: the nodelet's default)"/>
+  <arg name="camera_timeout" default=" " doc="a camera silent this long is not waited for, s (empty: the nodelet's default)"/>
+  <arg name="sync_check_period" default=" "
+       doc="warn when a pair's inputs never synchronise, every this many s (empty: the nodelet's default)"/>
   <arg name="output" default="screen" doc="node output: screen or log"/>
 
   <param name="use_sim_time" value="true"/>

@@ -11,28 +11,30 @@
   <arg name="start_manager" default="true" doc="start the manager here (false: load into an existing one)"/>
   <arg name="rviz" default="false" doc="start rviz with config/transfusion_pose.rviz"/>
   <!-- Tests pass the no-bond flag of nodelet load here (see the README). -->
-  <!-- Defaults of one space: roslaunch lists an empty default as a required argument. -->
+  <!-- Defaults of one space: roslaunch lists an empty default as a required argument. A nodelet
+       parameter is set only when its argument is given, so its default stays in one place (the
+       C++ option struct, README "Parameters"). -->
   <arg name="bond" default=" " doc="extra nodelet load flags, e.g. --no-bond (tests)"/>
   <arg name="publish_rig_tf" default="true" doc="publish the rig's camera poses as static TF (rig_tf_publisher.py)"/>
-  <arg name="threads" default="2" doc="torch intra-op threads of the pair nodelet"/>
-  <arg name="approximate_sync" default="true" doc="ApproximateTime (true) or ExactTime (false) sync of a pair's 4 inputs"/>
-  <arg name="queue_size" default="5" doc="message_filters queue size per input"/>
-  <arg name="slop" default="0.02" doc="ApproximateTime max interval, s"/>
-  <arg name="image_transport" default="raw" doc="image_transport of the inputs (raw, compressed where the plugin exists)"/>
-  <arg name="subpixel" default="false" doc="quadratic heatmap peak refinement (off in the official decoding)"/>
-  <arg name="track_timeout" default="1.0" doc="crop feedback: the last skeleton is used for this long, s"/>
-  <arg name="use_roi" default="false" doc="crop from /CAMERA/roi person boxes when fresh"/>
-  <arg name="sync_check_period" default="15.0" doc="warn when a pair's inputs never synchronise, every this many s"/>
-  <arg name="body_id" default="b0001" doc="skeleton id in messages and TF frame names"/>
-  <arg name="max_sync_diff" default="0.005" doc="keypoints within this many s are one instant"/>
-  <arg name="max_wait" default="0.15" doc="publish an instant after waiting this long for missing views, s"/>
-  <arg name="camera_timeout" default="1.0" doc="a camera silent this long is not waited for, s"/>
-  <arg name="view_rule" default="weighted" doc="triangulation view rule: weighted or official"/>
-  <arg name="intrinsics" default="camera_info" doc="intrinsics source of triangulation: camera_info or rig"/>
+  <arg name="threads" default=" " doc="torch intra-op threads of the pair nodelet (empty: the nodelet's default)"/>
+  <arg name="approximate_sync" default=" " doc="ApproximateTime (true) or ExactTime (false) sync of a pair's 4 inputs (empty: the nodelet's default)"/>
+  <arg name="queue_size" default=" " doc="message_filters queue size per input (empty: the nodelet's default)"/>
+  <arg name="slop" default=" " doc="ApproximateTime max interval, s (empty: the nodelet's default)"/>
+  <arg name="image_transport" default=" " doc="image_transport of the inputs (raw, compressed where the plugin exists) (empty: the nodelet's default)"/>
+  <arg name="subpixel" default=" " doc="quadratic heatmap peak refinement (off in the official decoding) (empty: the nodelet's default)"/>
+  <arg name="track_timeout" default=" " doc="crop feedback: the last skeleton is used for this long, s (empty: the nodelet's default)"/>
+  <arg name="use_roi" default=" " doc="crop from /CAMERA/roi person boxes when fresh (empty: the nodelet's default)"/>
+  <arg name="sync_check_period" default=" " doc="warn when a pair's inputs never synchronise, every this many s (empty: the nodelet's default)"/>
+  <arg name="body_id" default=" " doc="skeleton id in messages and TF frame names (empty: the nodelet's default)"/>
+  <arg name="max_sync_diff" default=" " doc="keypoints within this many s are one instant (empty: the nodelet's default)"/>
+  <arg name="max_wait" default=" " doc="publish an instant after waiting this long for missing views, s (empty: the nodelet's default)"/>
+  <arg name="camera_timeout" default=" " doc="a camera silent this long is not waited for, s (empty: the nodelet's default)"/>
+  <arg name="view_rule" default=" " doc="triangulation view rule: weighted or official (empty: the nodelet's default)"/>
+  <arg name="intrinsics" default=" " doc="intrinsics source of triangulation: camera_info or rig (empty: the nodelet's default)"/>
   <arg name="filter" default=" " doc="temporal filter of the skeleton, true/false (empty: the nodelet's default, on)"/>
   <arg name="filter_max_prediction" default=" " doc="s, predict a lost joint this long (empty: the nodelet's default)"/>
-  <arg name="precision" default="fp32"
-       doc="network precision: fp32 (exact), bf16 (AMX/AVX512-BF16 CPUs), auto"/>
+  <arg name="precision" default=" "
+       doc="network precision: fp32 (exact), bf16 (AMX/AVX512-BF16 CPUs), auto (empty: the nodelet's default)"/>
   <arg name="pairs" default=" "
        doc="subset of the rig's pairs for this pair nodelet, e.g. [[cam1, cam3]] (empty: all)"/>
   <arg name="output" default="screen" doc="node output: screen or log"/>
@@ -58,18 +60,18 @@
         args="load transfusion_pose/PairFusionNodelet $(arg manager) $(arg bond)">
     <param name="rig" value="$(arg rig)"/>
     <param name="model" value="$(arg model)"/>
-    <param name="threads" value="$(arg threads)"/>
-    <param name="precision" value="$(arg precision)"/>
+    <param if="$(eval str(arg('threads')).strip() != '')" name="threads" value="$(eval str(arg('threads')).strip())"/>
+    <param if="$(eval str(arg('precision')).strip() != '')" name="precision" value="$(eval str(arg('precision')).strip())"/>
     <param name="localiser" value="$(eval arg('localiser').strip())"/>
     <rosparam if="$(eval arg('pairs').strip() != '')" param="pairs" subst_value="true">$(arg pairs)</rosparam>
-    <param name="approximate_sync" value="$(arg approximate_sync)"/>
-    <param name="queue_size" value="$(arg queue_size)"/>
-    <param name="slop" value="$(arg slop)"/>
-    <param name="image_transport" value="$(arg image_transport)"/>
-    <param name="subpixel" value="$(arg subpixel)"/>
-    <param name="track_timeout" value="$(arg track_timeout)"/>
-    <param name="use_roi" value="$(arg use_roi)"/>
-    <param name="sync_check_period" value="$(arg sync_check_period)"/>
+    <param if="$(eval str(arg('approximate_sync')).strip() != '')" name="approximate_sync" value="$(eval str(arg('approximate_sync')).strip())"/>
+    <param if="$(eval str(arg('queue_size')).strip() != '')" name="queue_size" value="$(eval str(arg('queue_size')).strip())"/>
+    <param if="$(eval str(arg('slop')).strip() != '')" name="slop" value="$(eval str(arg('slop')).strip())"/>
+    <param if="$(eval str(arg('image_transport')).strip() != '')" name="image_transport" value="$(eval str(arg('image_transport')).strip())"/>
+    <param if="$(eval str(arg('subpixel')).strip() != '')" name="subpixel" value="$(eval str(arg('subpixel')).strip())"/>
+    <param if="$(eval str(arg('track_timeout')).strip() != '')" name="track_timeout" value="$(eval str(arg('track_timeout')).strip())"/>
+    <param if="$(eval str(arg('use_roi')).strip() != '')" name="use_roi" value="$(eval str(arg('use_roi')).strip())"/>
+    <param if="$(eval str(arg('sync_check_period')).strip() != '')" name="sync_check_period" value="$(eval str(arg('sync_check_period')).strip())"/>
     <!-- crop feedback: the triangulated root -->
     <remap from="skeleton" to="triangulation/skeleton"/>
   </node>
@@ -78,13 +80,12 @@
         output="$(arg output)"
         args="load transfusion_pose/TriangulationNodelet $(arg manager) $(arg bond)">
     <param name="rig" value="$(arg rig)"/>
-    <param name="body_id" value="$(arg body_id)"/>
-    <param name="max_sync_diff" value="$(arg max_sync_diff)"/>
-    <param name="max_wait" value="$(arg max_wait)"/>
-    <param name="camera_timeout" value="$(arg camera_timeout)"/>
-    <param name="view_rule" value="$(arg view_rule)"/>
-    <param name="intrinsics" value="$(arg intrinsics)"/>
-    <!-- Temporal filter: set only when given, so the nodelet's defaults (joint_filter.h) hold. -->
+    <param if="$(eval str(arg('body_id')).strip() != '')" name="body_id" value="$(eval str(arg('body_id')).strip())"/>
+    <param if="$(eval str(arg('max_sync_diff')).strip() != '')" name="max_sync_diff" value="$(eval str(arg('max_sync_diff')).strip())"/>
+    <param if="$(eval str(arg('max_wait')).strip() != '')" name="max_wait" value="$(eval str(arg('max_wait')).strip())"/>
+    <param if="$(eval str(arg('camera_timeout')).strip() != '')" name="camera_timeout" value="$(eval str(arg('camera_timeout')).strip())"/>
+    <param if="$(eval str(arg('view_rule')).strip() != '')" name="view_rule" value="$(eval str(arg('view_rule')).strip())"/>
+    <param if="$(eval str(arg('intrinsics')).strip() != '')" name="intrinsics" value="$(eval str(arg('intrinsics')).strip())"/>
     <param if="$(eval str(arg('filter')).strip() != '')" name="filter" value="$(eval str(arg('filter')).strip())"/>
     <param if="$(eval str(arg('filter_max_prediction')).strip() != '')" name="filter_max_prediction"
            value="$(eval str(arg('filter_max_prediction')).strip())"/>

@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="/usr/bin:/bin:/usr/sbin:/sbin:$PATH"
 mapfile -t cpp < <(git ls-files '*.cpp' '*.h')
-mapfile -t py < <(git ls-files '*.py'; git grep -l -I '^#!/usr/bin/python3' -- scripts test | grep -v '\.py$' || true)
+mapfile -t py < <(git ls-files '*.py'; git grep -l -I '^#!/usr/bin/python3' -- scripts test cfg | grep -v '\.py$' || true)
 status=0
 clang-format --dry-run --Werror "${cpp[@]}" || status=1
 pyflakes3 "${py[@]}" || status=1

@@ -17,6 +17,7 @@ if [ "${SKIP_APT:-0}" != 1 ]; then
     ros-visualization-msgs ros-diagnostic-msgs \
     libroscpp-dev libstd-msgs-dev libsensor-msgs-dev libgeometry-msgs-dev libvisualization-msgs-dev \
     libdiagnostic-msgs-dev libdiagnostic-updater-dev \
+    libdynamic-reconfigure-config-init-mutex-dev python3-dynamic-reconfigure \
     libnodeletlib-dev libnodeletlib-tools pluginlib-dev \
     libimage-transport-dev libcv-bridge-dev libmessage-filters-dev \
     libcamera-calibration-parsers-dev libimage-geometry-dev \

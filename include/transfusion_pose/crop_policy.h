@@ -30,6 +30,10 @@ class CropPolicy {
  public:
   // Throws std::invalid_argument naming the option for non-positive timeouts/scale.
   explicit CropPolicy(const CropPolicyOptions& options = {});
+  const CropPolicyOptions& options() const { return options_; }
+  // New timeouts / scale from the next choose() on (the track and ROIs are kept); throws like the
+  // constructor and then keeps the old options.
+  void setOptions(const CropPolicyOptions& options);
 
   // Times are seconds on any one clock (ROS stamps live, frame indices offline).
   // origin: kFeedback for a triangulated root, kLocaliser for one from the person localiser

@@ -22,13 +22,16 @@ std::string toString(CropSource source) {
   return "unknown";
 }
 
-CropPolicy::CropPolicy(const CropPolicyOptions& options) : options_(options) {
-  if (!(options_.track_timeout > 0))
+CropPolicy::CropPolicy(const CropPolicyOptions& options) { setOptions(options); }
+
+void CropPolicy::setOptions(const CropPolicyOptions& options) {
+  if (!(options.track_timeout > 0))
     throw std::invalid_argument("CropPolicy: track_timeout must be > 0");
-  if (!(options_.roi_timeout > 0))
+  if (!(options.roi_timeout > 0))
     throw std::invalid_argument("CropPolicy: roi_timeout must be > 0");
-  if (!(options_.roi_scale > 0)) throw std::invalid_argument("CropPolicy: roi_scale must be > 0");
-  if (!(options_.min_side >= 0)) throw std::invalid_argument("CropPolicy: min_side must be >= 0");
+  if (!(options.roi_scale > 0)) throw std::invalid_argument("CropPolicy: roi_scale must be > 0");
+  if (!(options.min_side >= 0)) throw std::invalid_argument("CropPolicy: min_side must be >= 0");
+  options_ = options;
 }
 
 void CropPolicy::setRoot(const Eigen::Vector3d& root_world, double time, CropSource origin) {

@@ -34,6 +34,18 @@ inline CompressedDecoder parseCompressedDecoder(const std::string& name) {
                               "'");
 }
 
+inline const char* compressedDecoderName(CompressedDecoder decoder) {
+  switch (decoder) {
+    case CompressedDecoder::kAuto:
+      return "auto";
+    case CompressedDecoder::kPlugin:
+      return "plugin";
+    case CompressedDecoder::kOpenCv:
+      return "opencv";
+  }
+  return "auto";
+}
+
 inline bool transportInstalled(const image_transport::ImageTransport& it,
                                const std::string& transport) {
   const std::vector<std::string> loadable = it.getLoadableTransports();

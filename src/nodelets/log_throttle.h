@@ -3,8 +3,12 @@
 // other.
 #pragma once
 
+#include <ros/console.h>
 #include <ros/time.h>
 
+#include <atomic>
+#include <cstdint>
+#include <exception>
 #include <map>
 #include <mutex>
 #include <string>
@@ -29,5 +33,19 @@ class LogThrottle {
   std::mutex mutex_;
   std::map<std::string, ros::WallTime> last_;
 };
+
+// Runs a callback body; an exception is counted and logged (throttled per `what`), never let out
+// to the nodelet manager, where it would abort every nodelet of the process.
+template <typename F>
+void guardedCallback(LogThrottle& throttle, std::atomic<uint64_t>& errors,
+                     const std::string& logger, const std::string& what, F&& body) {
+  try {
+    body();
+  } catch (const std::exception& e) {
+    ++errors;
+    if (throttle.due("callback " + what))
+      ROS_ERROR_NAMED(logger, "%s: %s (counted in the diagnostics)", what.c_str(), e.what());
+  }
+}
 
 }  // namespace transfusion_pose

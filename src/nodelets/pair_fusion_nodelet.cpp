@@ -20,10 +20,11 @@
 
 #include "camera_pose_source.h"
 #include "camera_tf_listener.h"
+#include "crop_state.h"
 #include "log_throttle.h"
 #include "pair_input.h"
+#include "reconfigure.h"
 #include "start_guard.h"
-#include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/person_localiser.h"
 #include "transfusion_pose/stand_in_pairs.h"
 #include "view_publisher.h"
@@ -73,8 +74,8 @@ class PairFusionNodelet : public nodelet::Nodelet {
   ros::Subscriber skeleton_sub_;
   std::unique_ptr<diagnostic_updater::Updater> updater_;
   ros::WallTimer diagnostics_timer_, sync_timer_, stand_in_timer_;
-  std::mutex policy_mutex_;
-  std::unique_ptr<CropPolicy> policy_;
+  std::unique_ptr<CropState> crops_;  // crop policy + fusion options, one lock
+  std::unique_ptr<Reconfigure<PairFusionConfig>> reconfigure_;
   std::unique_ptr<PairScheduler<PairSet>> scheduler_;
   std::thread worker_;
   StartGuard guard_;
@@ -88,6 +89,7 @@ void PairFusionNodelet::onInit() {
 }
 
 void PairFusionNodelet::shutdown() {
+  reconfigure_.reset();
   if (scheduler_) scheduler_->stop();
   if (worker_.joinable()) worker_.join();
   // Inputs go first, while what their callbacks touch still exists.
@@ -118,7 +120,7 @@ void PairFusionNodelet::start() {
     throw StartGuard::Failure("~" + std::string(e.what()));
   }
   models_ = loadPairFusionModels(params_);
-  policy_ = std::make_unique<CropPolicy>(params_.crop);
+  crops_ = std::make_unique<CropState>(params_.crop, params_.fusion);
   NODELET_INFO("loaded %s (%d px, gpe frame %s, %s), %zu pair(s)", params_.model_path.c_str(),
                models_.fusion->imageSize(), models_.network->metadata().gpe_frame.c_str(),
                precisionName(params_.precision), indices.size());
@@ -146,16 +148,14 @@ void PairFusionNodelet::start() {
       camera.roi_sub = nh.subscribe<sensor_msgs::RegionOfInterest>(
           name + "/roi", 1, [this, name](const sensor_msgs::RegionOfInterestConstPtr& msg) {
             // RegionOfInterest has no stamp: it is taken as current.
-            std::lock_guard<std::mutex> lock(policy_mutex_);
-            policy_->setRoi(name, cv::Rect2d(msg->x_offset, msg->y_offset, msg->width, msg->height),
-                            ros::Time::now().toSec());
+            crops_->setRoi(name, cv::Rect2d(msg->x_offset, msg->y_offset, msg->width, msg->height),
+                           ros::Time::now().toSec());
           });
   }
   skeleton_sub_ = nh.subscribe<Skeleton3D>("skeleton", 1, [this](const Skeleton3DConstPtr& msg) {
     if (!skeletonHasRoot(*msg)) return;
-    std::lock_guard<std::mutex> lock(policy_mutex_);
-    policy_->setRoot(Eigen::Vector3d(msg->root.x, msg->root.y, msg->root.z),
-                     msg->header.stamp.toSec());
+    crops_->setRoot(Eigen::Vector3d(msg->root.x, msg->root.y, msg->root.z),
+                    msg->header.stamp.toSec());
   });
   // Scheduler slots: the rig pairs, then one per camera for its stand-in pairs.
   scheduler_ = std::make_unique<PairScheduler<PairSet>>(
@@ -182,6 +182,11 @@ void PairFusionNodelet::start() {
   if (stand_in_plan_)
     stand_in_timer_ = nh.createWallTimer(ros::WallDuration(0.25),
                                          [this](const ros::WallTimerEvent&) { updateStandIns(); });
+  reconfigure_ = std::make_unique<Reconfigure<PairFusionConfig>>(
+      pnh, getName(), crops_->mutex(), toConfig(params_),
+      [this](PairFusionConfig& request, const PairFusionConfig& now, auto* refused) {
+        crops_->applyLocked(request, now, refused);
+      });
   worker_ = std::thread(&PairFusionNodelet::workerLoop, this);
 }
 
@@ -273,18 +278,15 @@ void PairFusionNodelet::process(PairInput& pair, const PairSet& set) {
     CropSource rule;
     inputs[v].image = &images[v];
     inputs[v].camera = &models[v];
-    {
-      std::lock_guard<std::mutex> lock(policy_mutex_);
-      inputs[v].crop = policy_->choose(models[v], models_.fusion->imageSize(),
-                                       set.image[v]->header.stamp.toSec(), &rule);
-    }
+    inputs[v].crop = crops_->choose(models[v], models_.fusion->imageSize(),
+                                    set.image[v]->header.stamp.toSec(), &rule);
     source[v] = toString(rule);
     std::lock_guard<std::mutex> lock(pair.stats_mutex);
     pair.crop_source[v] = source[v];
   }
-  const int views = pair.stand_in ? 1 : 2;  // a stand-in publishes its orphan's view only
-  PairFusionOptions options = models_.fusion->options();
-  options.keep_heatmaps = false;  // lazy: copy heatmaps only when someone looks
+  const int views = pair.stand_in ? 1 : 2;       // a stand-in publishes its orphan's view only
+  PairFusionOptions options = crops_->fusion();  // subpixel may change at run time
+  options.keep_heatmaps = false;                 // lazy: copy heatmaps only when someone looks
   for (int v = 0; v < views; ++v)
     options.keep_heatmaps = options.keep_heatmaps || cameras_[pair.cam[v]]->out->wantsHeatmaps();
   models_.fusion->setOptions(options);
@@ -312,22 +314,15 @@ bool PairFusionNodelet::localise(PairInput& pair, const PairSet& set,
                                  const std::array<cv::Mat, 2>& images,
                                  const std::array<CameraModel, 2>& models) {
   const double stamp = set.image[0]->header.stamp.toSec();
-  {
-    std::lock_guard<std::mutex> lock(policy_mutex_);
-    if (!policy_->localiserDue({models[0].name(), models[1].name()}, stamp, pair.localiser_time,
-                               models_.localiser->options().confirm_period))
-      return true;
-  }
+  if (!crops_->localiserDue({models[0].name(), models[1].name()}, stamp, pair.localiser_time,
+                            models_.localiser->options().confirm_period))
+    return true;
   // No fresh ROIs or skeleton (or time to confirm the skeleton): find the person in the pair's
   // full frames.
   const auto roots = models_.localiser->locate({images[0], images[1]}, {&models[0], &models[1]});
   pair.localiser_time = stamp;
-  bool seed = false;
-  {
-    std::lock_guard<std::mutex> lock(policy_mutex_);
-    seed = policy_->applyLocaliser(roots.empty() ? nullptr : &roots[0].position, stamp,
-                                   models_.localiser->options().merge_distance);
-  }
+  const bool seed = crops_->applyLocaliser(roots.empty() ? nullptr : &roots[0].position, stamp,
+                                           models_.localiser->options().merge_distance);
   pair.recordLocaliser(seed, roots.empty(), models_.localiser->lastMs());
   return !roots.empty();
 }

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <ros/ros.h>
+#include <transfusion_pose/PairFusionConfig.h>
 
 #include <memory>
 #include <string>
@@ -12,6 +13,7 @@
 #include <vector>
 
 #include "image_input.h"
+#include "reconfigure.h"
 #include "start_guard.h"
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/network.h"
@@ -86,7 +88,7 @@ inline PairFusionParameters readPairFusionParameters(const ros::NodeHandle& pnh)
   pnh.param("image_transport", p.image_transport, p.image_transport);
   pnh.param("stand_in", p.stand_in, p.stand_in);
   pnh.param("camera_timeout", p.camera_timeout, p.camera_timeout);
-  std::string decoder = "auto";
+  std::string decoder = compressedDecoderName(p.decoder);
   pnh.param("compressed_decoder", decoder, decoder);
   try {
     p.decoder = parseCompressedDecoder(decoder);
@@ -108,6 +110,36 @@ inline PairFusionParameters readPairFusionParameters(const ros::NodeHandle& pnh)
   positive("camera_timeout", p.camera_timeout);
   if (p.image_transport.empty()) fail("~image_transport: must not be empty (raw, compressed, ...)");
   return p;
+}
+
+// The run-time tunable parameters (cfg/PairFusion.cfg) as they are in force.
+inline PairFusionConfig toConfig(const PairFusionParameters& p) {
+  PairFusionConfig c;
+  c.subpixel = p.fusion.subpixel;
+  c.track_timeout = p.crop.track_timeout;
+  c.roi_timeout = p.crop.roi_timeout;
+  c.roi_scale = p.crop.roi_scale;
+  return c;
+}
+
+// A dynamic_reconfigure request, under the nodelet's lock: subpixel into `fusion` (the worker
+// reads it per set), the crop rule timeouts and scale into the crop policy (which refuses what it
+// cannot use).
+inline void applyConfig(PairFusionConfig& r, const PairFusionConfig& now, PairFusionOptions& fusion,
+                        CropPolicy& policy, std::vector<Refusal>* refused) {
+  take("subpixel", r.subpixel, now.subpixel, refused, [&](bool v) { fusion.subpixel = v; });
+  const auto crop = [&](double CropPolicyOptions::*field) {
+    return [&policy, field](double v) {
+      CropPolicyOptions o = policy.options();
+      o.*field = v;
+      policy.setOptions(o);
+    };
+  };
+  take("track_timeout", r.track_timeout, now.track_timeout, refused,
+       crop(&CropPolicyOptions::track_timeout));
+  take("roi_timeout", r.roi_timeout, now.roi_timeout, refused,
+       crop(&CropPolicyOptions::roi_timeout));
+  take("roi_scale", r.roi_scale, now.roi_scale, refused, crop(&CropPolicyOptions::roi_scale));
 }
 
 inline Rig loadRigParameter(const std::string& path) {

@@ -25,6 +25,15 @@ std_msgs::ColorRGBA jointColour(int joint) {
 
 }  // namespace
 
+Skeleton3D skeletonMessage(const FilteredSkeleton& filtered, const std_msgs::Header& header,
+                           const std::string& body_id) {
+  Skeleton3D msg = toSkeletonMsg(filtered.skeleton, body_id);
+  msg.header = header;
+  for (const JointStatus status : filtered.status)
+    msg.status.push_back(static_cast<uint8_t>(status));
+  return msg;
+}
+
 visualization_msgs::MarkerArray skeletonMarkers(const FilteredSkeleton& filtered,
                                                 const std_msgs::Header& header, double lifetime,
                                                 bool delete_all_first) {

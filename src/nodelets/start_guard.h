@@ -20,6 +20,11 @@
 
 namespace transfusion_pose {
 
+// ~exit_on_failure, read only after a failed start (both nodelets).
+struct StartGuardOptions {
+  bool exit_on_failure = false;
+};
+
 class StartGuard {
  public:
   // A start failure whose message is complete (it names the parameter or file).
@@ -44,9 +49,9 @@ class StartGuard {
     } catch (const std::exception& e) {
       ROS_ERROR_NAMED(name, "teardown after the failed start: %s", e.what());
     }
-    bool exit_on_failure = false;
-    pnh.param("exit_on_failure", exit_on_failure, false);
-    if (exit_on_failure) {
+    StartGuardOptions options;
+    pnh.param("exit_on_failure", options.exit_on_failure, options.exit_on_failure);
+    if (options.exit_on_failure) {
       // Later, from a timer: the FATAL line reaches rosout first and the loader is not mid-call.
       exit_timer_ = nh.createWallTimer(
           ros::WallDuration(0.5),

@@ -8,6 +8,7 @@
 #include <sensor_msgs/CameraInfo.h>
 #include <tf2_ros/transform_broadcaster.h>
 
+#include <algorithm>
 #include <memory>
 #include <mutex>
 #include <pluginlib/class_list_macros.hpp>
@@ -22,7 +23,7 @@
 #include "skeleton_markers.h"
 #include "start_guard.h"
 #include "transfusion_pose/health_window.h"
-#include "transfusion_pose/pipeline.h"
+#include "transfusion_pose/triangulation.h"
 #include "triangulation_parameters.h"
 
 namespace transfusion_pose {
@@ -53,23 +54,15 @@ class TriangulationNodelet : public nodelet::Nodelet {
   void onKeypoints(size_t camera, const Keypoints2DConstPtr& msg);
   void onCameraInfo(size_t camera, const sensor_msgs::CameraInfoConstPtr& msg);
   void onTimer();
-  // Runs a callback body; an exception is counted and logged (throttled), never let out to the
-  // manager, where it would abort every nodelet of the process.
   template <typename F>
   void guarded(const std::string& what, F&& body) {
-    try {
-      body();
-    } catch (const std::exception& e) {
-      ++callback_errors_;
-      if (throttle_.due("callback " + what))
-        NODELET_ERROR("%s: %s (counted in the diagnostics)", what.c_str(), e.what());
-    }
+    guardedCallback(throttle_, callback_errors_, getName(), what, body);
   }
   void reset(const std::string& why);
   void publish(const Grouper::Instant& instant);
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& status);
 
-  TriangulationParameters params_;
+  TriangulationParameters params_;  // .triangulation under mutex_ (dynamic_reconfigure)
   Rig rig_;
   std::vector<std::unique_ptr<Camera>> cameras_;
   ros::Publisher skeleton_pub_, markers_pub_;
@@ -79,6 +72,7 @@ class TriangulationNodelet : public nodelet::Nodelet {
   std::unique_ptr<tf2_ros::TransformBroadcaster> tf_broadcaster_;
   std::unique_ptr<diagnostic_updater::Updater> updater_;
   ros::WallTimer timer_, diagnostics_timer_;
+  std::unique_ptr<Reconfigure<TriangulationConfig>> reconfigure_;  // view rule, thresholds
   StartGuard guard_;
   LogThrottle throttle_;
 
@@ -95,6 +89,7 @@ class TriangulationNodelet : public nodelet::Nodelet {
 };
 
 void TriangulationNodelet::shutdown() {
+  reconfigure_.reset();
   timer_.stop();
   diagnostics_timer_.stop();
   for (auto& camera : cameras_) {
@@ -154,6 +149,11 @@ void TriangulationNodelet::start() {
           camera.rig.camera_info_topic, 1,
           [this, c](const sensor_msgs::CameraInfoConstPtr& msg) { onCameraInfo(c, msg); });
   }
+  reconfigure_ = std::make_unique<Reconfigure<TriangulationConfig>>(
+      pnh, getName(), mutex_, toConfig(params_.triangulation),
+      [this](TriangulationConfig& request, const TriangulationConfig& now, auto* refused) {
+        applyConfig(request, now, params_.triangulation, refused);
+      });
   timer_ = nh.createWallTimer(
       ros::WallDuration(std::min(0.02, params_.grouping.max_wait / 2)),
       [this](const ros::WallTimerEvent&) { guarded("timer", [this] { onTimer(); }); });
@@ -270,13 +270,9 @@ void TriangulationNodelet::publish(const Grouper::Instant& instant) {
   std_msgs::Header header;
   header.stamp = stamp;
   header.frame_id = params_.world_frame;
-  Skeleton3D msg = toSkeletonMsg(filtered.skeleton, params_.body_id);
-  msg.header = header;
-  for (const JointStatus status : filtered.status) {
-    msg.status.push_back(static_cast<uint8_t>(status));
-    if (status == JointStatus::kPredicted) ++predicted_joints_;
-  }
-  skeleton_pub_.publish(msg);
+  predicted_joints_ += static_cast<uint64_t>(
+      std::count(filtered.status.begin(), filtered.status.end(), JointStatus::kPredicted));
+  skeleton_pub_.publish(skeletonMessage(filtered, header, params_.body_id));
   ++(static_cast<size_t>(instant.count) == cameras_.size() ? published_complete_
                                                            : published_partial_);
   views_used_.add(static_cast<double>(views.size()));

@@ -5,10 +5,12 @@
 #pragma once
 
 #include <ros/ros.h>
+#include <transfusion_pose/TriangulationConfig.h>
 
 #include <string>
 #include <vector>
 
+#include "reconfigure.h"
 #include "start_guard.h"
 #include "transfusion_pose/instant_grouper.h"
 #include "transfusion_pose/joint_filter.h"
@@ -49,14 +51,13 @@ inline TriangulationParameters readTriangulationParameters(const ros::NodeHandle
   g.min_views = t.min_views;
   pnh.param("min_confidence", t.min_confidence, t.min_confidence);
   pnh.param("max_reprojection_error", t.max_reprojection_error, t.max_reprojection_error);
-  std::string rule = "weighted";
+  std::string rule = viewRuleName(t.rule);
   pnh.param("view_rule", rule, rule);
-  if (rule == "weighted")
-    t.rule = TriangulationOptions::ViewRule::kWeighted;
-  else if (rule == "official")
-    t.rule = TriangulationOptions::ViewRule::kOfficial;
-  else
-    fail("~view_rule: expected 'weighted' or 'official', got '" + rule + "'");
+  try {
+    t.rule = parseViewRule(rule);
+  } catch (const std::invalid_argument& e) {
+    fail("~" + std::string(e.what()));
+  }
   pnh.param("filter", p.filter.enabled, p.filter.enabled);
   for (const JointFilterParameter& f : jointFilterParameters(p.filter)) {
     const std::string name = std::string("filter_") + f.name;
@@ -78,6 +79,27 @@ inline TriangulationParameters readTriangulationParameters(const ros::NodeHandle
     fail("~max_sync_diff: must be >= 0, got " + std::to_string(g.max_sync_diff));
   if (t.min_views < 2) fail("~min_views: must be >= 2, got " + std::to_string(t.min_views));
   return p;
+}
+
+// The run-time tunable parameters (cfg/Triangulation.cfg) as they are in force.
+inline TriangulationConfig toConfig(const TriangulationOptions& t) {
+  TriangulationConfig c;
+  c.view_rule = viewRuleName(t.rule);
+  c.min_confidence = t.min_confidence;
+  c.max_reprojection_error = t.max_reprojection_error;
+  return c;
+}
+
+// A dynamic_reconfigure request, under the nodelet's lock (the next instant uses it); a view
+// rule the core does not know is refused by name.
+inline void applyConfig(TriangulationConfig& r, const TriangulationConfig& now,
+                        TriangulationOptions& t, std::vector<Refusal>* refused) {
+  take("view_rule", r.view_rule, now.view_rule, refused,
+       [&](const std::string& v) { t.rule = parseViewRule(v); });
+  take("min_confidence", r.min_confidence, now.min_confidence, refused,
+       [&](double v) { t.min_confidence = v; });
+  take("max_reprojection_error", r.max_reprojection_error, now.max_reprojection_error, refused,
+       [&](double v) { t.max_reprojection_error = v; });
 }
 
 // ~cameras: the subset of the rig's cameras to expect (default all), each checked against the rig.
