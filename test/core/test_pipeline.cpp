@@ -8,6 +8,7 @@
 #include <limits>
 #include <memory>
 #include <opencv2/imgproc.hpp>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -505,6 +506,31 @@ TEST(CropPolicy, ClearRootKeepsRoisAndHasRoiFollowsTheTimeout) {
   tp::CropSource source;
   policy.choose(cameras[1], kImageSize, 10.0, &source);
   EXPECT_EQ(source, tp::CropSource::kFullFrame);
+}
+
+// dynamic_reconfigure retunes a running policy: the new timeout and scale apply from the next
+// choice on, the track and ROIs are kept, and a value it cannot use leaves the old options.
+TEST(CropPolicy, SetOptionsRetunesAndRefusesWhatItCannotUse) {
+  const auto cameras = rigCameras(Eigen::Isometry3d::Identity());
+  tp::CropPolicy policy;
+  policy.setRoi("cam1", cv::Rect2d(40, 20, 30, 60), 10.0);
+  tp::CropSource source;
+  EXPECT_DOUBLE_EQ(policy.choose(cameras[0], kImageSize, 10.1, &source).side(), 60.0);
+  tp::CropPolicyOptions options = policy.options();
+  options.roi_scale = 1.5;
+  options.roi_timeout = 0.05;
+  policy.setOptions(options);
+  policy.choose(cameras[0], kImageSize, 10.1, &source);  // now older than the timeout
+  EXPECT_EQ(source, tp::CropSource::kFullFrame);
+  options.roi_timeout = 0.5;
+  policy.setOptions(options);
+  const tp::Crop roi = policy.choose(cameras[0], kImageSize, 10.1, &source);  // ROI kept
+  EXPECT_EQ(source, tp::CropSource::kRoi);
+  EXPECT_DOUBLE_EQ(roi.side(), 90.0);
+  options.roi_scale = 0.0;
+  EXPECT_THROW(policy.setOptions(options), std::invalid_argument);
+  EXPECT_DOUBLE_EQ(policy.options().roi_scale, 1.5);
+  EXPECT_DOUBLE_EQ(policy.choose(cameras[0], kImageSize, 10.1, &source).side(), 90.0);
 }
 
 TEST(CropPolicy, LocaliserTurnAndAnswer) {

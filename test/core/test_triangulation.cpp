@@ -5,6 +5,7 @@
 #include <opencv2/calib3d.hpp>
 #include <random>
 #include <stdexcept>
+#include <string>
 
 #include "transfusion_pose/rig.h"
 #include "transfusion_pose/skeleton.h"
@@ -156,6 +157,20 @@ TEST(Triangulation, OutlierViewIsRejected) {
   options.max_reprojection_error = 1e-12;
   options.min_views = 3;
   EXPECT_EQ(triangulateJoint(pointers(cams), obs, options).num_views, 3);
+}
+
+TEST(Triangulation, ViewRuleNamesRoundTripAndUnknownOnesNameTheParameter) {
+  using Rule = TriangulationOptions::ViewRule;
+  for (const Rule rule : {Rule::kWeighted, Rule::kOfficial})
+    EXPECT_EQ(parseViewRule(viewRuleName(rule)), rule);
+  EXPECT_STREQ(viewRuleName(TriangulationOptions().rule), "weighted");
+  try {
+    parseViewRule("bogus");
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("view_rule"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("bogus"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Triangulation, OfficialViewRule) {
