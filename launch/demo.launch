@@ -8,7 +8,7 @@
        doc="where make_demo.sh wrote demo.bag and rig.yaml"/>
   <arg name="rviz" default="true" doc="start rviz"/>
   <arg name="loop" default="true" doc="play the bag in a loop"/>
-  <arg name="use_roi" default=" " doc="crop from the bag's person ROIs (empty: the nodelet's default, off: the localiser)"/>
+  <arg name="use_roi" default=" " doc="crop from the bag's person ROIs instead of finding the person with the localiser (empty: the nodelet's default)"/>
   <arg name="model" default="$(find transfusion_pose)/models/transfusion_pose.pt"
        doc="exported TorchScript model"/>
   <include file="$(find transfusion_pose)/launch/replay.launch">

@@ -31,7 +31,7 @@
   <arg name="camera_timeout" default=" " doc="a camera silent this long is not waited for, s (empty: the nodelet's default)"/>
   <arg name="view_rule" default=" " doc="triangulation view rule: weighted or official (empty: the nodelet's default)"/>
   <arg name="intrinsics" default=" " doc="intrinsics source of triangulation: camera_info or rig (empty: the nodelet's default)"/>
-  <arg name="filter" default=" " doc="temporal filter of the skeleton, true/false (empty: the nodelet's default, on)"/>
+  <arg name="filter" default=" " doc="temporal filter of the skeleton, true/false (empty: the nodelet's default)"/>
   <arg name="filter_max_prediction" default=" " doc="s, predict a lost joint this long (empty: the nodelet's default)"/>
   <arg name="precision" default=" "
        doc="network precision: fp32 (exact), bf16 (AMX/AVX512-BF16 CPUs), auto (empty: the nodelet's default)"/>

@@ -4,7 +4,8 @@
 // the pairs' newest sets, the same instant for every pair under overload (so triangulation keeps
 // all views), round-robin, older sets dropped and counted. When a camera goes silent, its
 // partner runs with a stand-in partner (StandInPairs) so its view is not lost. Publishes
-// Keypoints2D per view with the input header, plus lazily drawn debug and heatmap images.
+// Keypoints2D per view with the input header, plus lazily drawn debug and heatmap images. The
+// crop rule timeouts, ROI scale and subpixel decoding are tunable at run time (cfg/PairFusion.cfg).
 #include <cv_bridge/cv_bridge.h>
 #include <nodelet/nodelet.h>
 #include <sensor_msgs/RegionOfInterest.h>

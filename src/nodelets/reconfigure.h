@@ -44,7 +44,8 @@ template <typename Config>
 class Reconfigure {
  public:
   // apply(request, in_force, refused): called under `nodelet_mutex`. `in_force` starts as the
-  // values the nodelet read at start (so the first call, made here, changes nothing).
+  // values the nodelet read at start (so the first call, made here, changes nothing). logger:
+  // the nodelet's name, as NODELET_* log under it.
   using Apply = std::function<void(Config&, const Config&, std::vector<Refusal>*)>;
 
   Reconfigure(const ros::NodeHandle& pnh, const std::string& logger, std::mutex& nodelet_mutex,

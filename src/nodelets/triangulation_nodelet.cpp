@@ -3,6 +3,7 @@
 // triangulates, runs the core's JointFilter (~filter: smoothing, gap prediction) and publishes
 // Skeleton3D (also the crop feedback of the pair nodelet), rviz markers and REP-155 TF frames.
 // A dead or late camera never stalls the output; stamps going backwards (bag loop) reset it.
+// The view rule and its thresholds are tunable at run time (cfg/Triangulation.cfg).
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <nodelet/nodelet.h>
 #include <sensor_msgs/CameraInfo.h>
