@@ -44,7 +44,8 @@ class InstantGrouper {
     std::vector<std::optional<View>> views;  // per camera
     int count = 0;
   };
-  enum class Arrival { kGrouped, kLate, kOffClock };
+  // kWentOffClock: the first view of an off-clock episode, kOffClock: the ones after it.
+  enum class Arrival { kGrouped, kLate, kWentOffClock, kOffClock };
   struct Counters {
     uint64_t late = 0, restarts = 0, dropped_few_views = 0, off_clock = 0;
   };
@@ -55,6 +56,7 @@ class InstantGrouper {
         arrived_(static_cast<size_t>(cameras)),
         reported_(static_cast<size_t>(cameras)),
         off_clock_at_(static_cast<size_t>(cameras)),
+        off_clock_views_(static_cast<size_t>(cameras), 0),
         newest_(static_cast<size_t>(cameras)) {
     if (cameras < 1) throw std::invalid_argument("InstantGrouper: needs a camera");
     if (!(options.max_wait > 0) || !(options.camera_timeout > 0) ||
@@ -80,9 +82,11 @@ class InstantGrouper {
     arrived_[c] = now;
     reported_[c] = stamp;
     if (off_clock) {
+      const bool episode = offClock(camera, now);
       off_clock_at_[c] = now;
       ++counters_.off_clock;
-      return Arrival::kOffClock;
+      ++off_clock_views_[c];
+      return episode ? Arrival::kOffClock : Arrival::kWentOffClock;
     }
     off_clock_at_[c].reset();
     auto& newest = newest_[c];
@@ -154,6 +158,9 @@ class InstantGrouper {
   bool offClock(int camera, double now) const {
     const auto& at = off_clock_at_.at(static_cast<size_t>(camera));
     return at && now - *at < options_.camera_timeout;
+  }
+  uint64_t offClockViews(int camera) const {
+    return off_clock_views_.at(static_cast<size_t>(camera));
   }
   // The wait for views now (s): max_wait grown to the recent arrival spreads.
   double wait() const {
@@ -231,6 +238,7 @@ class InstantGrouper {
   std::vector<std::optional<double>> arrived_;       // wall time of each camera's last view
   std::vector<std::optional<double>> reported_;      // newest stamp each camera sent, off clock too
   std::vector<std::optional<double>> off_clock_at_;  // per camera: when it was last off clock
+  std::vector<uint64_t> off_clock_views_;            // per camera
   std::map<double, Instant> pending_;
   static constexpr size_t kSpreads = 32;
   std::vector<double> spreads_;  // recent arrival spreads (s), a ring of kSpreads

@@ -123,6 +123,8 @@ inline Keypoints2D toKeypoints(const std::vector<Joint2D>& joints, const Crop& c
 
 // Empty string when the message holds kNumJoints joints in our order, else why not.
 inline std::string keypointsProblem(const Keypoints2D& msg) {
+  // A zero stamp is a driver that never set it; it would group with nothing and reset the rest.
+  if (msg.header.stamp.isZero()) return "header.stamp is zero (unset?)";
   const size_t n = msg.x.size();
   if (n != static_cast<size_t>(kNumJoints))
     return "expected " + std::to_string(kNumJoints) + " joints, got " + std::to_string(n);

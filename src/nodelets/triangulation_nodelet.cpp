@@ -41,7 +41,7 @@ class TriangulationNodelet : public nodelet::Nodelet {
     ros::Subscriber keypoints_sub, info_sub;
     sensor_msgs::CameraInfoConstPtr info;  // latest usable one
     bool info_warned = false;
-    uint64_t received = 0, rejected = 0, off_clock = 0;
+    uint64_t received = 0, rejected = 0;
   };
   using Grouper = InstantGrouper<Keypoints2DConstPtr>;
 
@@ -104,9 +104,6 @@ void TriangulationNodelet::start() {
   ros::NodeHandle& nh = getNodeHandle();
   ros::NodeHandle& pnh = getPrivateNodeHandle();
   params_ = readTriangulationParameters(pnh);
-  if (params_.body_id.size() != 5)
-    NODELET_WARN("~body_id: '%s' is not 5 characters; hri_rviz assumes 5-character body ids",
-                 params_.body_id.c_str());
   try {
     rig_ = loadRig(params_.rig_path);
   } catch (const std::exception& e) {
@@ -194,9 +191,7 @@ void TriangulationNodelet::onKeypoints(size_t c, const Keypoints2DConstPtr& msg)
   std::lock_guard<std::mutex> lock(mutex_);
   Camera& camera = *cameras_[c];
   ++camera.received;
-  std::string problem = keypointsProblem(*msg);
-  // A zero stamp is a driver that never set it; it would group with nothing and reset the rest.
-  if (problem.empty() && msg->header.stamp.isZero()) problem = "header.stamp is zero (unset?)";
+  const std::string problem = keypointsProblem(*msg);
   if (!problem.empty()) {
     ++camera.rejected;
     if (throttle_.due("rejected " + camera.keypoints_topic))
@@ -206,11 +201,9 @@ void TriangulationNodelet::onKeypoints(size_t c, const Keypoints2DConstPtr& msg)
   // Stamps as seconds (double): ros::Time arithmetic throws near 0 and the 32-bit end.
   std::vector<Grouper::Instant> due;
   bool restarted = false;
-  const double now = ros::WallTime::now().toSec();
-  const bool was_off = grouper_->offClock(static_cast<int>(c), now);
-  const auto arrival =
-      grouper_->add(static_cast<int>(c), msg->header.stamp.toSec(), msg, now, &due, &restarted);
-  if (arrival == Grouper::Arrival::kOffClock && ++camera.off_clock && !was_off)
+  if (grouper_->add(static_cast<int>(c), msg->header.stamp.toSec(), msg,
+                    ros::WallTime::now().toSec(), &due,
+                    &restarted) == Grouper::Arrival::kWentOffClock)
     NODELET_WARN("%s: stamp %.3f s is ahead of the other cameras' clocks; ignored until it agrees",
                  camera.keypoints_topic.c_str(), msg->header.stamp.toSec());  // once an episode
   if (restarted)
@@ -324,11 +317,13 @@ void TriangulationNodelet::diagnose(diagnostic_updater::DiagnosticStatusWrapper&
     status.summary(DiagnosticStatus::WARN, "missing TF: using rig file poses");
   else
     status.summary(DiagnosticStatus::OK, "running");
-  for (const auto& camera : cameras_) {
-    status.add("keypoints received " + camera->rig.name, camera->received);
-    status.add("keypoints rejected " + camera->rig.name, camera->rejected);
-    status.add("keypoints off clock " + camera->rig.name, camera->off_clock);
-    status.add("missing TF " + camera->rig.name, poses_->missing(camera->rig_index));
+  for (size_t c = 0; c < cameras_.size(); ++c) {
+    const Camera& camera = *cameras_[c];
+    status.add("keypoints received " + camera.rig.name, camera.received);
+    status.add("keypoints rejected " + camera.rig.name, camera.rejected);
+    status.add("keypoints off clock " + camera.rig.name,
+               grouper_->offClockViews(static_cast<int>(c)));
+    status.add("missing TF " + camera.rig.name, poses_->missing(camera.rig_index));
   }
   status.add("skeletons published (all views)", published_complete_);
   status.add("skeletons published (partial)", published_partial_);

@@ -36,6 +36,9 @@ inline TriangulationParameters readTriangulationParameters(const ros::NodeHandle
   if (!pnh.getParam("rig", p.rig_path) || p.rig_path.empty())
     fail("~rig: required parameter (path of the rig YAML) is not set");
   pnh.param("body_id", p.body_id, p.body_id);
+  if (p.body_id.size() != 5)
+    ROS_WARN("%s: ~body_id '%s' is not 5 characters; hri_rviz assumes 5-character body ids",
+             pnh.getNamespace().c_str(), p.body_id.c_str());
   pnh.param("world_frame", p.world_frame, p.world_frame);
   pnh.param("intrinsics", p.intrinsics, p.intrinsics);
   pnh.param("use_tf", p.use_tf, p.use_tf);

@@ -215,7 +215,8 @@ TEST(InstantGrouper, ACameraAheadOfEveryOtherClockIsIgnoredAndNotWaitedFor) {
   // Camera 3's clock is 100 s ahead: its views are ignored, the others' instants complete at once.
   for (int i = 1; i <= 5; ++i) {
     const double t = 10.0 + 0.1 * i, now = 0.1 * i;
-    EXPECT_EQ(g.add(3, t + 100.0, 3, now, &out), Grouper::Arrival::kOffClock);
+    EXPECT_EQ(g.add(3, t + 100.0, 3, now, &out),
+              i == 1 ? Grouper::Arrival::kWentOffClock : Grouper::Arrival::kOffClock);
     for (int c = 0; c < 3; ++c) EXPECT_EQ(g.add(c, t, c, now, &out), Grouper::Arrival::kGrouped);
     EXPECT_TRUE(g.offClock(3, now));
   }
@@ -257,7 +258,7 @@ TEST(InstantGrouper, EveryClockJumpingAheadIsTheNewTimeOnceTwoCamerasReportIt) {
   out.clear();
   // Every camera jumps 100 s ahead (a new recording): the first to report is ahead of the others,
   // the second is not ahead of the (upper) median any more.
-  EXPECT_EQ(g.add(0, 110.0, 0, 0.1, &out), Grouper::Arrival::kOffClock);
+  EXPECT_EQ(g.add(0, 110.0, 0, 0.1, &out), Grouper::Arrival::kWentOffClock);
   EXPECT_EQ(g.add(1, 110.0, 1, 0.1, &out), Grouper::Arrival::kGrouped);
   EXPECT_EQ(g.add(2, 110.0, 2, 0.1, &out), Grouper::Arrival::kGrouped);
   for (int c = 0; c < 3; ++c) EXPECT_EQ(g.add(c, 110.2, c, 0.3, &out), Grouper::Arrival::kGrouped);
