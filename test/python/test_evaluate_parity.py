@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from transfusion_pose.evaluate import (PIPELINE_CANDIDATES, REPO, evaluate_poses, find_binary,
+from transfusion_pose.evaluate import (REPO, evaluate_poses,
                                        jdr_threshold, load_pose_file)
 from transfusion_pose.rig import load_rig, rig_from_models
 from transfusion_pose.skeleton import JOINTS
@@ -22,11 +22,8 @@ MEANS = ("mpjpe_mm", "mpjpe_occluded_mm", "jdr", "jdr_visible", "jdr_threshold_p
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    try:
-        binary = find_binary(None, PIPELINE_CANDIDATES, "offline_pipeline")
-    except ValueError as exc:
-        pytest.skip(str(exc))
+def data(tmp_path_factory, offline_pipeline):
+    binary = offline_pipeline
     if not os.path.isfile(MODEL):
         pytest.skip(f"{MODEL} missing")
     full = load_rig(os.path.join(REPO, "config", "rigs", "h36m_s9.yaml"))

@@ -10,18 +10,15 @@ import sys
 import pytest
 import yaml
 
-from transfusion_pose.evaluate import PIPELINE_CANDIDATES, REPO, find_binary
+from transfusion_pose.evaluate import REPO
 
 MODEL = os.path.join(REPO, "models", "transfusion_pose.pt")
 LOCALISER = os.path.join(REPO, "models", "localiser.pt")
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    try:
-        binary = find_binary(None, PIPELINE_CANDIDATES, "offline_pipeline")
-    except ValueError as exc:
-        pytest.skip(str(exc))
+def dataset(tmp_path_factory, offline_pipeline):
+    binary = offline_pipeline
     out = str(tmp_path_factory.mktemp("pipeline") / "data")
     subprocess.run([sys.executable, os.path.join(REPO, "scripts", "make_dataset.py"), "--rig",
                     os.path.join(REPO, "config", "rigs", "h36m_s9.yaml"), "--frames", "3",
