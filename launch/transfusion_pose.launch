@@ -21,7 +21,7 @@
   <arg name="queue_size" default=" " doc="message_filters queue size per input (empty: the nodelet's default)"/>
   <arg name="slop" default=" " doc="ApproximateTime max interval, s (empty: the nodelet's default)"/>
   <arg name="image_transport" default=" " doc="image_transport of the inputs (raw, compressed where the plugin exists) (empty: the nodelet's default)"/>
-  <arg name="subpixel" default=" " doc="quadratic heatmap peak refinement (off in the official decoding) (empty: the nodelet's default)"/>
+  <arg name="subpixel" default=" " doc="Gaussian heatmap peak refinement between cells (false: the official cell argmax) (empty: the nodelet's default)"/>
   <arg name="track_timeout" default=" " doc="crop feedback: the last skeleton is used for this long, s (empty: the nodelet's default)"/>
   <arg name="use_roi" default=" " doc="crop from /CAMERA/roi person boxes when fresh (empty: the nodelet's default)"/>
   <arg name="sync_check_period" default=" " doc="warn when a pair's inputs never synchronise, every this many s (empty: the nodelet's default)"/>

@@ -16,7 +16,8 @@ struct Joint2D {
 
 // heatmaps: channels x height x width, row-major. Official rule: argmax (first maximum), peak <= 0
 // -> invalid at (0,0) mapped; X = cx + (x - width/2) * side/width (same for y). subpixel: refine
-// the argmax by a quadratic fit of the peak's neighbours (off in the official code). Returns the
+// the argmax between cells by a parabola through the logarithms of the peak and its neighbours,
+// exact for a Gaussian peak (off in the official code). Returns the
 // kNumJoints H36M joints through union_to_h36m. Throws std::invalid_argument on bad sizes/indices.
 std::vector<Joint2D> decodeHeatmaps(const float* heatmaps, int channels, int height, int width,
                                     const Crop& crop, const std::vector<int>& union_to_h36m,

@@ -41,7 +41,7 @@ struct ViewOutput {
 size_t countNonFinite(const std::vector<float>& values);
 
 struct PairFusionOptions {
-  bool subpixel = false;       // quadratic peak refinement (off in the official decoding)
+  bool subpixel = true;        // Gaussian peak refinement (false: the official cell argmax)
   bool keep_heatmaps = false;  // copy the heatmaps into ViewOutput (debug images)
 };
 

@@ -17,6 +17,14 @@ double parabolaOffset(double left, double centre, double right) {
   return std::clamp(0.5 * (left - right) / curvature, -0.5, 0.5);
 }
 
+// The same vertex through the logarithms: exact for a Gaussian peak, the shape the network is
+// trained to output, where the plain parabola is biased toward the cell centre. Non-positive
+// neighbours have no logarithm; the plain parabola takes over there.
+double gaussianOffset(double left, double centre, double right) {
+  if (!(left > 0 && right > 0)) return parabolaOffset(left, centre, right);
+  return parabolaOffset(std::log(left), std::log(centre), std::log(right));
+}
+
 }  // namespace
 
 std::vector<Joint2D> decodeHeatmaps(const float* heatmaps, int channels, int height, int width,
@@ -57,9 +65,9 @@ std::vector<Joint2D> decodeHeatmaps(const float* heatmaps, int channels, int hei
       x = ix;
       y = iy;
       if (subpixel) {
-        if (ix > 0 && ix < width - 1) x += parabolaOffset(map[best - 1], peak, map[best + 1]);
+        if (ix > 0 && ix < width - 1) x += gaussianOffset(map[best - 1], peak, map[best + 1]);
         if (iy > 0 && iy < height - 1)
-          y += parabolaOffset(map[best - width], peak, map[best + width]);
+          y += gaussianOffset(map[best - width], peak, map[best + width]);
       }
     }
     joint.x = crop.centre().x() + (x - 0.5 * width) * pixels_per_cell;

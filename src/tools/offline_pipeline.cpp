@@ -40,7 +40,7 @@ namespace {
 const char* kUsage =
     "usage: offline_pipeline --rig RIG.yaml --frames DIR --model M.pt --out OUT.json\n"
     "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
-    "                        [--subpixel] [--view-rule weighted|official] [--limit N]\n"
+    "                        [--[no-]subpixel] [--view-rule weighted|official] [--limit N]\n"
     "                        [--precision fp32|bf16|auto] [--localiser L.pt]\n"
     "                        [--localiser-every N] [--filter | --no-filter]\n"
     "                        [--filter-<option> V ...] [--rate HZ] [--unfiltered-out RAW.json]\n"
@@ -66,7 +66,8 @@ const char* kUsage =
     "  --threads N    torch intra-op threads (default 2)\n"
     "  --precision P  network precision: fp32 (default, the exact path), bf16 (AMX/AVX512-BF16;\n"
     "                 emulated and slow elsewhere), auto (bf16 where the CPU has it)\n"
-    "  --subpixel     quadratic heatmap peak refinement (off in the official decoding)\n"
+    "  --no-subpixel  the official decoding: each joint at its heatmap cell; by default\n"
+    "                 (--subpixel) the peak is refined between cells (a Gaussian fit)\n"
     "  --view-rule R  triangulation view rule (default weighted)\n"
     "  --limit N      process at most N frames\n"
     "  --filter       temporal filter of the skeletons (core JointFilter, as the triangulation\n"
@@ -89,7 +90,7 @@ struct Args {
   int localiser_every = 5;  // frames: the nodelet's 0.5 s confirm_period at 10 Hz
   int threads = 2;
   int limit = -1;
-  bool subpixel = false;
+  bool subpixel = tp::PairFusionOptions().subpixel;
   tp::JointFilterOptions filter;
   double rate = 10.0;
   std::string unfiltered_out;
@@ -118,8 +119,8 @@ Args parseArgs(int argc, char** argv) {
       std::cout << kUsage;
       std::exit(0);
     }
-    if (flag == "--subpixel") {
-      args.subpixel = true;
+    if (flag == "--subpixel" || flag == "--no-subpixel") {
+      args.subpixel = flag == "--subpixel";
       continue;
     }
     if (flag == "--filter" || flag == "--no-filter") {

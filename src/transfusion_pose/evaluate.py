@@ -355,12 +355,15 @@ def run_or_reuse(pipeline, part, model, out_json, args):
            "crop": args.crop, "precision": args.precision}
     if args.view_rule != "weighted":  # records of earlier runs (weighted) stay reusable
         key["view_rule"] = args.view_rule
+    if args.subpixel:  # records of earlier runs (the official decoding) stay reusable
+        key["subpixel"] = True
     record = reused_run(out_json, key) if args.reuse else None
     if record is not None:
         return record["summary"], record["wall_s"]
     summary, seconds = run_pipeline(pipeline, part, model, out_json, args.crop, args.threads,
                                     precision=args.precision,
-                                    extra_args=("--view-rule", args.view_rule))
+                                    extra_args=("--view-rule", args.view_rule,
+                                                "--subpixel" if args.subpixel else "--no-subpixel"))
     with open(out_json + ".run", "w") as f:
         json.dump({"key": key, "summary": summary, "wall_s": seconds}, f)
     return summary, seconds
@@ -411,6 +414,10 @@ def build_parser():
     p.add_argument("--view-rule", choices=("weighted", "official"), default="weighted",
                    help="offline_pipeline --view-rule: which views triangulate a joint "
                         "(the h36m protocol: official, as the paper's test)")
+    p.add_argument("--no-subpixel", dest="subpixel", action="store_false",
+                   help="the official decoding (each joint at its heatmap cell, TEST.POST_PROCESS "
+                        "false); by default each peak is refined between cells, as the nodelets "
+                        "do (offline_pipeline --subpixel)")
     return p
 
 
@@ -463,6 +470,7 @@ def main(argv=None):
         metrics.update({"model": os.path.abspath(model), "pipeline_summaries": summaries,
                         "pipeline_wall_s": None if wall is None else round(wall, 2), "crop": args.crop,
                         "precision": args.precision, "view_rule": args.view_rule,
+                        "subpixel": args.subpixel,
                         "gpe_frame": meta.get("gpe_frame"), "fusion": meta.get("fusion"),
                         "provenance": meta.get("provenance")})
         results.setdefault(bench, {})[label] = metrics

@@ -3,7 +3,10 @@
 Official decoding (official lib/core/inference.py get_max_preds / get_final_preds): argmax over the flattened map (first maximum), confidence =
 raw peak, joints whose peak is not positive are invalid. Heatmap index i maps to crop pixel
 i * (crop size / heatmap size), i.e. X = cx + (x - w/2) * side / w. The official evaluation runs
-without the quarter-pixel refinement (TEST.POST_PROCESS false); `subpixel=True` enables it.
+without refinement (TEST.POST_PROCESS false). `subpixel=True` refines each peak between cells by
+a parabola through the logarithms of the peak and its neighbours, exact for a Gaussian (the
+training targets' shape), as the C++ decodeHeatmaps; test/data/parity/geometry.json pins both.
+The official quarter-pixel shift is not used: at 32x32 heatmaps a cell is 4 crop pixels.
 """
 import numpy as np
 
@@ -27,13 +30,27 @@ def heatmap_argmax(heatmaps):
     return xy, peak
 
 
-def _refine_quarter(hm, x, y):
-    # Official POST_PROCESS: move 0.25 px toward the higher neighbour, interior peaks only.
+def _parabola_offset(left, centre, right):
+    # Vertex of the parabola through (-1, left), (0, centre), (1, right), within half a cell;
+    # 0 when the three do not form a proper maximum.
+    curvature = left - 2.0 * centre + right
+    if not curvature < 0 or not (np.isfinite(left) and np.isfinite(right)):
+        return 0.0
+    return float(np.clip(0.5 * (left - right) / curvature, -0.5, 0.5))
+
+
+def _gaussian_offset(left, centre, right):
+    # The same through the logarithms (exact for a Gaussian); non-positive neighbours have none.
+    if not (left > 0 and right > 0):
+        return _parabola_offset(left, centre, right)
+    return _parabola_offset(np.log(left), np.log(centre), np.log(right))
+
+
+def _refine(hm, x, y):
     h, w = hm.shape
-    dx = dy = 0.0
-    if 1 < x < w - 1 and 1 < y < h - 1:
-        dx = 0.25 * np.sign(hm[y, x + 1] - hm[y, x - 1])
-        dy = 0.25 * np.sign(hm[y + 1, x] - hm[y - 1, x])
+    hm = hm.astype(np.float64)
+    dx = _gaussian_offset(hm[y, x - 1], hm[y, x], hm[y, x + 1]) if 0 < x < w - 1 else 0.0
+    dy = _gaussian_offset(hm[y - 1, x], hm[y, x], hm[y + 1, x]) if 0 < y < h - 1 else 0.0
     return dx, dy
 
 
@@ -56,8 +73,8 @@ def decode_heatmaps(hm, crop, union_to_h36m, subpixel=False):
     conf = conf.astype(np.float64)
     if subpixel:
         for j, c in enumerate(channels):
-            dx, dy = _refine_quarter(hm[c], int(xy[j, 0]), int(xy[j, 1]))
-            xy[j] += (dx, dy)
+            if conf[j] > 0:
+                xy[j] += _refine(hm[c], int(xy[j, 0]), int(xy[j, 1]))
     side = crop.side
     joints = np.empty_like(xy)
     joints[:, 0] = crop.center[0] + (xy[:, 0] - w / 2.0) * side / w

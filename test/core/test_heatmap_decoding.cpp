@@ -119,11 +119,10 @@ TEST(HeatmapDecoding, SubpixelRefinementRecoversFractionalPeaks) {
   const auto plain = decodeHeatmaps(hm.data.data(), kChannels, kSize, kSize, kCrop, {0, 1});
   const auto fine = decodeHeatmaps(hm.data.data(), kChannels, kSize, kSize, kCrop, {0, 1}, true);
   const double x = (fine[0].x - 518.02) / f + 32, y = (fine[0].y - 455.64) / f + 32;
-  EXPECT_NEAR(x, tx, 0.1);
-  EXPECT_NEAR(y, ty, 0.1);
+  EXPECT_NEAR(x, tx, 1e-4);  // the log-parabola is exact for a Gaussian, up to float32
+  EXPECT_NEAR(y, ty, 1e-4);
   EXPECT_NEAR((plain[0].x - 518.02) / f + 32, 20.0, 1e-9);
   EXPECT_NEAR((plain[0].y - 455.64) / f + 32, 42.0, 1e-9);
-  EXPECT_LT(std::abs(x - tx), 0.3 * std::abs(20.0 - tx));
   EXPECT_EQ(fine[0].confidence, plain[0].confidence);
   EXPECT_NEAR(fine[1].y, plain[1].y, 1e-9);  // row 63 has no lower neighbour
 }

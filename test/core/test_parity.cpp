@@ -1,6 +1,7 @@
 // The C++ side of test/data/parity/geometry.json (written by make_geometry.py from the Python
 // package; test/python/test_parity.py checks the package against the same numbers): crops and
-// the root box rule, GPE rays in the world and pair frames, projection and undistortion.
+// the root box rule, GPE rays in the world and pair frames, projection and undistortion, heatmap
+// decoding with and without the sub-cell refinement.
 #include <gtest/gtest.h>
 
 #include <fstream>
@@ -10,6 +11,7 @@
 
 #include "transfusion_pose/crop.h"
 #include "transfusion_pose/gpe.h"
+#include "transfusion_pose/heatmap_decoding.h"
 #include "transfusion_pose/rig.h"
 
 namespace tp = transfusion_pose;
@@ -85,6 +87,34 @@ TEST(Parity, GeometryMatchesTheSharedFixture) {
         EXPECT_NEAR(u.x(), view["undistorted"][i][0].get<double>(), 1e-6) << where;
         EXPECT_NEAR(u.y(), view["undistorted"][i][1].get<double>(), 1e-6) << where;
       }
+    }
+  }
+}
+
+TEST(Parity, HeatmapDecodingMatchesTheSharedFixture) {
+  const nlohmann::json h = fixture()["heatmaps"];
+  std::vector<float> maps;
+  for (const auto& m : h["maps"])
+    for (const auto& row : m)
+      for (const auto& v : row) maps.push_back(v.get<float>());
+  const int channels = static_cast<int>(h["maps"].size());
+  const int height = static_cast<int>(h["maps"][0].size());
+  const int width = static_cast<int>(h["maps"][0][0].size());
+  const tp::Crop crop(Eigen::Vector2d(h["center"][0].get<double>(), h["center"][1].get<double>()),
+                      h["side"].get<double>(), 128);
+  const std::vector<int> channel_map = h["channels"].get<std::vector<int>>();
+  for (const std::string decoding : {"official", "subpixel"}) {
+    const auto joints = tp::decodeHeatmaps(maps.data(), channels, height, width, crop, channel_map,
+                                           decoding == "subpixel");
+    const nlohmann::json& want = h[decoding];
+    ASSERT_EQ(joints.size(), want["joints"].size());
+    for (size_t j = 0; j < joints.size(); ++j) {
+      const double confidence = want["confidence"][j].get<double>();
+      EXPECT_NEAR(joints[j].confidence, confidence, 1e-7) << decoding << " joint " << j;
+      EXPECT_EQ(joints[j].valid, confidence > 0) << decoding << " joint " << j;
+      if (!joints[j].valid) continue;  // the languages place invalid joints differently
+      EXPECT_NEAR(joints[j].x, want["joints"][j][0].get<double>(), 1e-9) << decoding << " " << j;
+      EXPECT_NEAR(joints[j].y, want["joints"][j][1].get<double>(), 1e-9) << decoding << " " << j;
     }
   }
 }

@@ -104,15 +104,15 @@ def test_decode_argmax_mapping_and_first_maximum():
     assert conf[1] == 0 and np.all(joints[1] == 0)  # all-zero map: peak 0 is invalid too
 
 
-def test_decode_subpixel_quarter_offset():
-    crop = Crop((32.0, 32.0), 64.0, 64)  # heatmap px = 4 image px... side/w = 1 here
+def test_decode_subpixel_recovers_a_gaussian_between_cells():
+    crop = Crop((32.0, 32.0), 64.0, 64)  # side / w = 1: heatmap px = image px
+    yy, xx = np.mgrid[0:64, 0:64]
     hm = np.zeros((17, 64, 64), np.float32)
-    hm[0, 30, 20] = 1.0
-    hm[0, 30, 21] = 0.5   # right neighbour higher -> +0.25 in x
-    hm[0, 29, 20] = 0.4   # upper neighbour higher -> -0.25 in y
+    hm[0] = np.exp(-((xx - 20.3) ** 2 + (yy - 29.6) ** 2) / 8.0)  # sigma 2, as the targets
     plain, _ = decode_heatmaps(hm, crop, list(range(17)))
     refined, _ = decode_heatmaps(hm, crop, list(range(17)), subpixel=True)
-    np.testing.assert_allclose(refined[0] - plain[0], (0.25, -0.25))
+    np.testing.assert_allclose(plain[0], (20.0, 30.0))
+    np.testing.assert_allclose(refined[0], (20.3, 29.6), atol=1e-4)  # exact up to float32
     with pytest.raises(ValueError, match="union_to_h36m"):
         decode_heatmaps(hm, crop, [0, 17])
     with pytest.raises(ValueError, match="hm"):

@@ -1,6 +1,6 @@
 """The Python side of test/data/parity/geometry.json (make_geometry.py wrote it from this package;
 test/core/test_parity.cpp checks the C++ core against the same numbers): crops, GPE rays in the
-world and pair frames, projection and undistortion must still give them."""
+world and pair frames, projection, undistortion and heatmap decoding must still give them."""
 import json
 import os
 
@@ -9,6 +9,7 @@ import pytest
 
 from transfusion_pose.crop import Crop
 from transfusion_pose.gpe import crop_rays, pair_frame
+from transfusion_pose.heatmap_decoding import decode_heatmaps
 from transfusion_pose.rig import load_rig
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
@@ -40,3 +41,16 @@ def test_geometry_matches_the_shared_fixture(case):
         np.testing.assert_allclose(cam.project_pinhole(world), view["pinhole"], atol=1e-9)
         np.testing.assert_allclose(cam.undistort(np.array(view["distorted_pixels"])),
                                    view["undistorted"], atol=1e-6)
+
+
+@pytest.mark.parametrize("decoding", ["official", "subpixel"])
+def test_heatmap_decoding_matches_the_shared_fixture(decoding):
+    h = FIXTURE["heatmaps"]
+    crop = Crop(np.array(h["center"]), h["side"], 128)
+    joints, conf = decode_heatmaps(np.array(h["maps"], np.float32), crop, h["channels"],
+                                   subpixel=decoding == "subpixel")
+    want = h[decoding]
+    valid = np.array(want["confidence"]) > 0
+    np.testing.assert_allclose(joints[valid], np.array(want["joints"])[valid], atol=1e-9)
+    np.testing.assert_allclose(conf, want["confidence"], atol=1e-7)
+    assert valid.tolist() == [True, True, True, False]

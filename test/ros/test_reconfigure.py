@@ -107,10 +107,10 @@ class Reconfigure(unittest.TestCase):
     def test_pair_nodelet_takes_and_clamps(self):
         client = dynamic_reconfigure.client.Client("/pair_fusion", timeout=60)
         defaults = client.get_configuration(timeout=10)
-        self.assertEqual((defaults["subpixel"], defaults["roi_scale"]), (False, 1.0))
+        self.assertEqual((defaults["subpixel"], defaults["roi_scale"]), (True, 1.0))
         response = client.update_configuration(
-            {"subpixel": True, "track_timeout": 0.5, "roi_scale": 100.0})
-        self.assertTrue(response["subpixel"])
+            {"subpixel": False, "track_timeout": 0.5, "roi_scale": 100.0})
+        self.assertFalse(response["subpixel"])
         self.assertAlmostEqual(response["track_timeout"], 0.5)
         self.assertAlmostEqual(response["roi_scale"], 10.0)  # the .cfg's maximum
         self.assertAlmostEqual(rospy.get_param("/pair_fusion/roi_scale"), 10.0)

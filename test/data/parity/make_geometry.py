@@ -1,7 +1,8 @@
 #!/usr/bin/python3
 """Writes test/data/parity/geometry.json: inputs and the Python package's outputs for the concepts
 that exist in both languages (crop affine and the root box rule, GPE token rays in the world and
-the pair frame, projection with distortion, undistortion), on two rigs of the repository. Read by
+the pair frame, projection with distortion, undistortion, heatmap decoding with and without the
+sub-cell peak refinement), on two rigs of the repository. Read by
 test/core/test_parity.cpp and test/python/test_parity.py: if either side's geometry changes, one
 of them fails. Regenerate only on purpose (a deliberate change of the maths), and say so.
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from transfusion_pose.crop import Crop
 from transfusion_pose.gpe import crop_rays, pair_frame
+from transfusion_pose.heatmap_decoding import decode_heatmaps
 from transfusion_pose.rig import load_rig
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -61,9 +63,34 @@ def case(rig_path, pair, root):
             "stride": STRIDE, "tokens": TOKENS, "pair_frame": M.tolist(), "views": views}
 
 
+def heatmaps():
+    """Small heatmaps whose peaks exercise each branch of the decoding: a noisy Gaussian between
+    cells, one on the border (no neighbour on one side), a peak beside a zero (no logarithm: the
+    plain parabola), a flat negative map (invalid)."""
+    size = 16
+    yy, xx = np.mgrid[0:size, 0:size]
+    rng = np.random.default_rng(11)
+
+    def gaussian(x, y):
+        return np.exp(-((xx - x) ** 2 + (yy - y) ** 2) / (2 * 2.0 ** 2))
+    maps = np.stack([gaussian(5.3, 9.7) + rng.normal(0, 0.01, (size, size)),
+                     gaussian(0.2, 15.0),
+                     np.where(xx == 7, 0.0, gaussian(7.6, 4.4)),
+                     np.full((size, size), -0.1)]).astype(np.float32)
+    maps[2, 4, 8] = 0.8  # the peak (8, 4): its left neighbour is 0
+    crop = Crop(np.array([518.02, 455.64]), 443.02, SIZE)
+    channels = [0, 1, 2, 3]
+    out = {"center": crop.center.tolist(), "side": float(crop.side), "channels": channels,
+           "maps": [[[float(v) for v in row] for row in m] for m in maps]}
+    for key, subpixel in (("official", False), ("subpixel", True)):
+        joints, conf = decode_heatmaps(maps, crop, channels, subpixel=subpixel)
+        out[key] = {"joints": joints.tolist(), "confidence": conf.tolist()}
+    return out
+
+
 def main():
     doc = {"about": "written by make_geometry.py from the Python package; see its docstring",
-           "cases": [case(*c) for c in CASES]}
+           "cases": [case(*c) for c in CASES], "heatmaps": heatmaps()}
     with open(os.path.join(HERE, "geometry.json"), "w") as f:
         json.dump(doc, f, indent=None, separators=(",", ":"))
         f.write("\n")
