@@ -414,6 +414,9 @@ def build_parser():
     p.add_argument("--view-rule", choices=("weighted", "official"), default="weighted",
                    help="offline_pipeline --view-rule: which views triangulate a joint "
                         "(the h36m protocol: official, as the paper's test)")
+    p.add_argument("--jdr-radius", type=float, default=None, metavar="PX",
+                   help="JDR radius in original pixels (default: the official 0.5 x input size / 10, "
+                        "6.4 px for the 128-px model; the paper's 256-px input gives 12.8)")
     p.add_argument("--no-subpixel", dest="subpixel", action="store_false",
                    help="the official decoding (each joint at its heatmap cell, TEST.POST_PROCESS "
                         "false); by default each peak is refined between cells, as the nodelets "
@@ -466,7 +469,8 @@ def main(argv=None):
             preds.append(load_pose_file(out_json))
             gts.append(load_pose_file(os.path.join(part, "gt.json")))
         names = [f"part{k}" for k in range(len(preds))]
-        metrics = evaluate_poses(pooled(preds, names), pooled(gts, names), jdr_threshold(size))
+        radius = args.jdr_radius if args.jdr_radius is not None else jdr_threshold(size)
+        metrics = evaluate_poses(pooled(preds, names), pooled(gts, names), radius)
         metrics.update({"model": os.path.abspath(model), "pipeline_summaries": summaries,
                         "pipeline_wall_s": None if wall is None else round(wall, 2), "crop": args.crop,
                         "precision": args.precision, "view_rule": args.view_rule,

@@ -116,3 +116,46 @@ def plot_model_comparison(table, out_png, metrics=("mpjpe_mm", "mpjpe_hidden_joi
     fig.savefig(out_png, dpi=80)
     plt.close(fig)
     return out_png
+
+
+BENCHMARK_NAMES = ("h36m_s9", "synth_seen", "synth_unseen")
+
+
+def read_curve(path):
+    """The long-run curve CSV (docs/long_run_curve.csv: '#' comment lines, then a header) ->
+    {run: list of row dicts, numbers as float}, rows in file order."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
+    runs = {}
+    for r in rows:
+        row = {k: (v if k in ("run", "stage") else (float(v) if v not in ("", None) else np.nan))
+               for k, v in r.items()}
+        runs.setdefault(row["run"], []).append(row)
+    return runs
+
+
+def plot_long_run(csv_path, out_png, target_mpjpe=80.0, target_collapse=5.0):
+    """MPJPE, left/right collapse and JDR per benchmark against training pairs seen, one line
+    style per run (the fusion model solid, the single-view baseline dashed), with the targets."""
+    runs = read_curve(csv_path)
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    panels = (("mpjpe", "MPJPE (mm)", target_mpjpe), ("collapse", "L/R collapse (%)", target_collapse),
+              ("jdr", "JDR (%)", None))
+    styles = {"fusion": "o-", "single_view": "s--"}
+    for ax, (metric, title, target) in zip(axes, panels):
+        for run, rows in runs.items():
+            x = [r["pairs_k"] for r in rows]
+            for i, bench in enumerate(BENCHMARK_NAMES):
+                ax.plot(x, [r[f"{bench}_{metric}"] for r in rows], styles.get(run, "^:"), ms=3,
+                        color=f"C{i}", label=f"{run} {bench}")
+        if target is not None:
+            ax.axhline(target, color="k", lw=0.8, ls=":", label="target")
+        ax.set_title(title)
+        ax.set_xlabel("training pairs seen (thousands)")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=80)
+    plt.close(fig)
+    return out_png
