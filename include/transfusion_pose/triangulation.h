@@ -27,6 +27,8 @@ struct TriangulationOptions {
   // more than min_views remain. <= 0 disables rejection.
   double max_reprojection_error = 20.0;
   int min_views = 2;
+  // Check each view's left/right labels against the other views first (left_right.h).
+  bool left_right_check = true;
 };
 
 // "weighted" / "official", as the ~view_rule parameter names them. parseViewRule
@@ -50,6 +52,7 @@ struct TriangulatedJoint {
 
 struct Skeleton3DEstimate {
   std::vector<TriangulatedJoint> joints;  // kNumJoints
+  int left_right_exchanges = 0;           // (view, pair) labels the left/right check exchanged
   Eigen::Vector3d root = Eigen::Vector3d::Zero();
   bool valid = false;  // root joint valid
 };

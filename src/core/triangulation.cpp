@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "transfusion_pose/left_right.h"
 #include "transfusion_pose/skeleton.h"
 
 namespace transfusion_pose {
@@ -171,9 +172,12 @@ TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& camera
   return result;
 }
 
-Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& views,
+Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& given_views,
                                        const TriangulationOptions& options) {
   validateOptions(options);
+  std::vector<View2D> checked;
+  if (options.left_right_check) checked = given_views;  // the caller's views stay as they are
+  const std::vector<View2D>& views = options.left_right_check ? checked : given_views;
   if (views.size() < 2)
     throw std::invalid_argument("triangulateSkeleton: needs at least 2 views, got " +
                                 std::to_string(views.size()));
@@ -190,6 +194,7 @@ Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& views,
     cameras.push_back(views[v].camera);
   }
   Skeleton3DEstimate estimate;
+  if (options.left_right_check) estimate.left_right_exchanges = assignLeftRight(checked, options);
   estimate.joints.resize(kNumJoints);
   std::vector<Joint2D> observations(views.size());
   for (int j = 0; j < kNumJoints; ++j) {

@@ -54,6 +54,7 @@ inline TriangulationParameters readTriangulationParameters(const ros::NodeHandle
   g.min_views = t.min_views;
   pnh.param("min_confidence", t.min_confidence, t.min_confidence);
   pnh.param("max_reprojection_error", t.max_reprojection_error, t.max_reprojection_error);
+  pnh.param("left_right_check", t.left_right_check, t.left_right_check);
   std::string rule = viewRuleName(t.rule);
   pnh.param("view_rule", rule, rule);
   try {
@@ -90,6 +91,7 @@ inline TriangulationConfig toConfig(const TriangulationOptions& t) {
   c.view_rule = viewRuleName(t.rule);
   c.min_confidence = t.min_confidence;
   c.max_reprojection_error = t.max_reprojection_error;
+  c.left_right_check = t.left_right_check;
   return c;
 }
 
@@ -103,6 +105,8 @@ inline void applyConfig(TriangulationConfig& r, const TriangulationConfig& now,
        [&](double v) { t.min_confidence = v; });
   take("max_reprojection_error", r.max_reprojection_error, now.max_reprojection_error, refused,
        [&](double v) { t.max_reprojection_error = v; });
+  take("left_right_check", r.left_right_check, now.left_right_check, refused,
+       [&](bool v) { t.left_right_check = v; });
 }
 
 // ~cameras: the subset of the rig's cameras to expect (default all), each checked against the rig.

@@ -40,7 +40,8 @@ namespace {
 const char* kUsage =
     "usage: offline_pipeline --rig RIG.yaml --frames DIR --model M.pt --out OUT.json\n"
     "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
-    "                        [--[no-]subpixel] [--view-rule weighted|official] [--limit N]\n"
+    "                        [--[no-]subpixel] [--[no-]left-right-check]\n"
+    "                        [--view-rule weighted|official] [--limit N]\n"
     "                        [--precision fp32|bf16|auto] [--localiser L.pt]\n"
     "                        [--localiser-every N] [--filter | --no-filter]\n"
     "                        [--filter-<option> V ...] [--rate HZ] [--unfiltered-out RAW.json]\n"
@@ -69,6 +70,8 @@ const char* kUsage =
     "  --no-subpixel  the official decoding: each joint at its heatmap cell; by default\n"
     "                 (--subpixel) the peak is refined between cells (a Gaussian fit)\n"
     "  --view-rule R  triangulation view rule (default weighted)\n"
+    "  --no-left-right-check  triangulate each view's left/right labels as the network gave\n"
+    "                 them; by default they are checked against the other views first\n"
     "  --limit N      process at most N frames\n"
     "  --filter       temporal filter of the skeletons (core JointFilter, as the triangulation\n"
     "                 nodelet's ~filter): for sequences only, so off by default here (datasets\n"
@@ -91,6 +94,7 @@ struct Args {
   int threads = 2;
   int limit = -1;
   bool subpixel = tp::PairFusionOptions().subpixel;
+  bool left_right_check = tp::TriangulationOptions().left_right_check;
   tp::JointFilterOptions filter;
   double rate = 10.0;
   std::string unfiltered_out;
@@ -121,6 +125,10 @@ Args parseArgs(int argc, char** argv) {
     }
     if (flag == "--subpixel" || flag == "--no-subpixel") {
       args.subpixel = flag == "--subpixel";
+      continue;
+    }
+    if (flag == "--left-right-check" || flag == "--no-left-right-check") {
+      args.left_right_check = flag == "--left-right-check";
       continue;
     }
     if (flag == "--filter" || flag == "--no-filter") {
@@ -277,6 +285,7 @@ int main(int argc, char** argv) {
 
     tp::PipelineOptions options;
     options.fusion.subpixel = args.subpixel;
+    options.triangulation.left_right_check = args.left_right_check;
     options.triangulation.rule = args.view_rule == "official"
                                      ? tp::TriangulationOptions::ViewRule::kOfficial
                                      : tp::TriangulationOptions::ViewRule::kWeighted;

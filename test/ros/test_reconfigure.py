@@ -6,7 +6,10 @@ cam1/cam2 with confidence 0.9 and cam3/cam4 with 0.3. With the default ~min_conf
 joint is triangulated from 4 views; raised to 0.5 (at run time) only the two confident cameras
 vote, lowered again all four do. A value outside the .cfg range is clamped; an unknown
 ~view_rule is refused by name (an ERROR on /rosout) and put back, while the rest of the same
-request is taken. The pair nodelet's server clamps and takes its crop and decoding settings.
+request is taken. With the knees' left/right labels exchanged in cam3 and cam4 (outlier-view rejection off), the default
+~left_right_check puts them back (the knees where they are); switched off at run time, the knees
+are triangulated from inconsistent views. The pair nodelet's server clamps and takes its crop
+and decoding settings.
 """
 import os
 import sys
@@ -15,6 +18,7 @@ import unittest
 
 import dynamic_reconfigure.client
 import rospy
+import numpy as np
 import rostest
 from rosgraph_msgs.msg import Log
 
@@ -23,6 +27,8 @@ from graph_recorder import keypoints_message, triangulation_test_inputs  # noqa:
 
 CONFIDENCE = {"cam1": 0.9, "cam2": 0.9, "cam3": 0.3, "cam4": 0.3}
 FRAMES = 4  # instants per phase
+KNEES = (2, 5)  # rkne, lkne in skeleton.JOINTS
+EXCHANGED = ("cam3", "cam4")  # cameras whose knee labels the "exchanged" phases swap
 
 
 class Reconfigure(unittest.TestCase):
@@ -34,6 +40,7 @@ class Reconfigure(unittest.TestCase):
         cls.client = dynamic_reconfigure.client.Client("/triangulation", timeout=30)
         cls.frame = 0
         cls.views = {}      # phase -> [num_views per skeleton]
+        cls.knee_errors = {}  # phase -> [worst knee error (m) per skeleton]
         cls.responses = {}  # phase -> the server's config after the request
         cls.phase("default", None)
         cls.phase("raised", {"min_confidence": 0.5})
@@ -44,6 +51,11 @@ class Reconfigure(unittest.TestCase):
         cls.bogus_param = rospy.get_param("/triangulation/view_rule")
         time.sleep(1.0)  # the ERROR line's way through /rosout
         cls.responses["official"] = cls.client.update_configuration({"view_rule": "official"})
+        # Without the outlier-view rejection, which could also drop the exchanged views.
+        cls.client.update_configuration({"view_rule": "weighted", "min_confidence": 0.05,
+                                         "max_reprojection_error": 0.0})
+        cls.phase("exchanged", None, exchange_knees=True)
+        cls.phase("unchecked", {"left_right_check": False}, exchange_knees=True)
 
     @classmethod
     def _on_log(cls, msg):
@@ -51,23 +63,32 @@ class Reconfigure(unittest.TestCase):
             cls.errors.append(msg.msg)
 
     @classmethod
-    def phase(cls, name, request):
+    def phase(cls, name, request, exchange_knees=False):
         if request is not None:
             cls.responses[name] = cls.client.update_configuration(request)
-        stamps = []
+        stamps, truths = [], {}
         rate = rospy.Rate(5)
         for _ in range(FRAMES):
             X = cls.truth[cls.frame % len(cls.truth)]
             cls.frame += 1
             stamp = rospy.Time.now()
             stamps.append(stamp.to_nsec())
+            truths[stamp.to_nsec()] = X
             for c in cls.rig.cameras:
-                cls.pubs[c.name].publish(keypoints_message(c, X, stamp, CONFIDENCE[c.name]))
+                seen = X
+                if exchange_knees and c.name in EXCHANGED:
+                    seen = X.copy()
+                    seen[list(KNEES)] = X[list(KNEES[::-1])]
+                cls.pubs[c.name].publish(keypoints_message(c, seen, stamp, CONFIDENCE[c.name]))
             rate.sleep()
         deadline = time.time() + 10.0
         while time.time() < deadline and not cls._skeletons(stamps[-1:]):
             time.sleep(0.1)
         cls.views[name] = [list(m.num_views) for m in cls._skeletons(stamps)]
+        cls.knee_errors[name] = [
+            max(np.linalg.norm(np.array([m.positions[j].x, m.positions[j].y, m.positions[j].z]) -
+                               truths[m.header.stamp.to_nsec()][j]) for j in KNEES)
+            for m in cls._skeletons(stamps)]
 
     @classmethod
     def _skeletons(cls, stamps):
@@ -103,6 +124,15 @@ class Reconfigure(unittest.TestCase):
                         self.errors)
         self.assertViews("bogus", 2)
         self.assertEqual(self.responses["official"]["view_rule"], "official")
+
+    def test_left_right_check_puts_exchanged_knees_back_and_can_be_switched_off(self):
+        checked, unchecked = self.knee_errors["exchanged"], self.knee_errors["unchecked"]
+        self.assertGreaterEqual(len(checked), FRAMES - 1)
+        self.assertGreaterEqual(len(unchecked), FRAMES - 1)
+        self.assertLess(max(checked), 0.001, checked)
+        # exact keypoints: exact knees when checked; pulled 1-6 cm toward each other when not
+        self.assertGreater(min(unchecked), 0.005, unchecked)
+        self.assertFalse(self.responses["unchecked"]["left_right_check"])
 
     def test_pair_nodelet_takes_and_clamps(self):
         client = dynamic_reconfigure.client.Client("/pair_fusion", timeout=60)

@@ -1,0 +1,28 @@
+// Left/right labels per view. The network sometimes gives a limb's left and right joints the other
+// way round in one view (a person seen from behind or from the side looks almost the same
+// mirrored). Triangulated as labelled, such a view pulls both joints toward the middle: the 3D
+// left and right limbs collapse onto one. Across views only one labelling is geometrically
+// consistent, so the labels can be checked before triangulation.
+#pragma once
+
+#include <vector>
+
+#include "transfusion_pose/triangulation.h"
+
+namespace transfusion_pose {
+
+// The (left, right) joint index pairs whose labels may be exchanged in a view: hips, knees,
+// ankles, shoulders, elbows, wrists.
+const std::vector<std::pair<int, int>>& leftRightPairs();
+
+// For every pair, triangulates each combination of per-view exchanges of the two labels (views
+// where both joints qualify under `options`' view rule) and keeps the one with the least
+// confidence-weighted reprojection error, each error truncated at max_reprojection_error (20 px
+// when that is off) and each exchange charged half of it, so that the network's labels stand
+// unless the other views clearly disagree. Exchanges the joints in `views` in place; returns
+// how many (view, pair) labels it exchanged. Pairs seen by more than kMaxLeftRightViews views
+// are left as they are (2^n combinations).
+constexpr int kMaxLeftRightViews = 10;
+int assignLeftRight(std::vector<View2D>& views, const TriangulationOptions& options);
+
+}  // namespace transfusion_pose
