@@ -1,5 +1,6 @@
 #include "transfusion_pose/left_right.h"
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <utility>
@@ -23,31 +24,36 @@ bool qualifies(const Joint2D& j, const TriangulationOptions& o) {
 struct Candidate {
   int view;
   const CameraModel* camera;
-  Eigen::Matrix<double, 3, 4> projection;
-  Eigen::Vector2d pixel[2], undistorted[2];  // [0] left label, [1] right label
+  Eigen::Vector2d pixel[2];   // distorted: [0] the left label, [1] the right label
+  Eigen::Matrix4d normal[2];  // the label's two weighted DLT rows r as the sum of r^T r
   double weight;
 };
 
-// Sum over the candidates of weight x truncated reprojection error of one side, with the labels
-// of the views in `exchanged` swapped.
-double sideCost(const std::vector<Candidate>& c, unsigned exchanged, int side, double truncation,
-                std::vector<Eigen::Matrix<double, 3, 4>>& P, std::vector<Eigen::Vector2d>& px,
-                std::vector<double>& w) {
-  P.clear();
-  px.clear();
-  w.clear();
-  for (size_t i = 0; i < c.size(); ++i) {
-    P.push_back(c[i].projection);
-    px.push_back(c[i].undistorted[(exchanged >> i & 1u) ? 1 - side : side]);
-    w.push_back(c[i].weight);
+// The DLT rows of one undistorted pixel (pixel units and confidence weights, as triangulateDlt
+// builds them) as their 4x4 normal-equation contribution.
+Eigen::Matrix4d normalRows(const Eigen::Matrix<double, 3, 4>& P, const Eigen::Vector2d& u,
+                           double weight) {
+  Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
+  for (int k = 0; k < 2; ++k) {
+    const Eigen::RowVector4d r = weight * (u(k) * P.row(2) - P.row(k));
+    m += r.transpose() * r;
   }
-  const Eigen::Vector3d X = triangulateDlt(P, px, w);
+  return m;
+}
+
+// Sum over the candidates of weight x truncated reprojection error of one side, with the labels
+// of the views in `exchanged` swapped; the point from the smallest eigenvector of the summed
+// normal matrix (the DLT solution, cheaper than an SVD per combination).
+double sideCost(const std::vector<Candidate>& c, unsigned exchanged, int side, double truncation) {
+  Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
+  for (size_t i = 0; i < c.size(); ++i) m += c[i].normal[(exchanged >> i & 1u) ? 1 - side : side];
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> solver(m);
+  const Eigen::Vector4d h = solver.eigenvectors().col(0);
+  const Eigen::Vector3d X = h.head<3>() / h(3);
   double cost = 0.0;
   for (size_t i = 0; i < c.size(); ++i) {
-    const double e =
-        X.allFinite()
-            ? (c[i].camera->project(X) - c[i].pixel[(exchanged >> i & 1u) ? 1 - side : side]).norm()
-            : truncation;
+    const Eigen::Vector2d& seen = c[i].pixel[(exchanged >> i & 1u) ? 1 - side : side];
+    const double e = X.allFinite() ? (c[i].camera->project(X) - seen).norm() : truncation;
     cost += c[i].weight * (std::isfinite(e) ? std::min(e, truncation) : truncation);
   }
   return cost;
@@ -71,9 +77,6 @@ int assignLeftRight(std::vector<View2D>& views, const TriangulationOptions& opti
   const bool weighted = options.rule == TriangulationOptions::ViewRule::kWeighted;
   int exchanges = 0;
   std::vector<Candidate> candidates;
-  std::vector<Eigen::Matrix<double, 3, 4>> P;
-  std::vector<Eigen::Vector2d> px;
-  std::vector<double> w;
   for (const auto& [left, right] : leftRightPairs()) {
     candidates.clear();
     for (int v = 0; v < static_cast<int>(views.size()); ++v) {
@@ -81,25 +84,36 @@ int assignLeftRight(std::vector<View2D>& views, const TriangulationOptions& opti
       if (!view.camera || static_cast<int>(view.joints.size()) != kNumJoints) continue;
       const Joint2D &l = view.joints[left], &r = view.joints[right];
       if (!qualifies(l, options) || !qualifies(r, options)) continue;
-      Candidate c{v, view.camera, view.camera->projectionMatrix(), {}, {}, 1.0};
+      Candidate c{v, view.camera, {}, {}, weighted ? 0.5 * (l.confidence + r.confidence) : 1.0};
       c.pixel[0] = Eigen::Vector2d(l.x, l.y);
       c.pixel[1] = Eigen::Vector2d(r.x, r.y);
-      for (int s = 0; s < 2; ++s) c.undistorted[s] = view.camera->undistortPixel(c.pixel[s]);
-      if (!c.undistorted[0].allFinite() || !c.undistorted[1].allFinite()) continue;
-      if (weighted) c.weight = 0.5 * (l.confidence + r.confidence);
-      candidates.push_back(c);
+      const Eigen::Matrix<double, 3, 4> P = view.camera->projectionMatrix();
+      bool finite = true;
+      for (int s = 0; s < 2; ++s) {
+        const Eigen::Vector2d u = view.camera->undistortPixel(c.pixel[s]);
+        finite = finite && u.allFinite();
+        c.normal[s] = normalRows(P, u, c.weight);
+      }
+      if (finite) candidates.push_back(c);
     }
     const int n = static_cast<int>(candidates.size());
     if (n < 2 || n > kMaxLeftRightViews) continue;
+    // Exchanging every view's labels only renames the sides: the geometry of a combination and of
+    // its complement is the same, so the first view's bit is fixed and the cheaper penalty taken.
+    const unsigned all = (1u << n) - 1u;
     unsigned best = 0;
     double best_cost = 0.0;
-    for (unsigned mask = 0; mask < (1u << n); ++mask) {
-      double cost = sideCost(candidates, mask, 0, truncation, P, px, w) +
-                    sideCost(candidates, mask, 1, truncation, P, px, w);
+    for (unsigned mask = 0; mask < (1u << (n - 1)); ++mask) {
+      const unsigned m = mask << 1;
+      double penalty = 0.0, complement = 0.0;
       for (int i = 0; i < n; ++i)
-        if (mask >> i & 1u) cost += kExchangeCost * truncation * candidates[i].weight;
+        ((m >> i & 1u) ? penalty : complement) += kExchangeCost * truncation * candidates[i].weight;
+      const double geometry =
+          sideCost(candidates, m, 0, truncation) + sideCost(candidates, m, 1, truncation);
+      const unsigned chosen = penalty <= complement ? m : (all & ~m);
+      const double cost = geometry + std::min(penalty, complement);
       if (mask == 0 || cost < best_cost) {
-        best = mask;
+        best = chosen;
         best_cost = cost;
       }
     }

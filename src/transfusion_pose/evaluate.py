@@ -355,15 +355,20 @@ def run_or_reuse(pipeline, part, model, out_json, args):
            "crop": args.crop, "precision": args.precision}
     if args.view_rule != "weighted":  # records of earlier runs (weighted) stay reusable
         key["view_rule"] = args.view_rule
-    if args.subpixel:  # records of earlier runs (the official decoding) stay reusable
+    # Records of earlier runs (the official decoding, no left/right check) stay reusable.
+    if args.subpixel:
         key["subpixel"] = True
+    if args.left_right_check:
+        key["left_right_check"] = True
     record = reused_run(out_json, key) if args.reuse else None
     if record is not None:
         return record["summary"], record["wall_s"]
     summary, seconds = run_pipeline(pipeline, part, model, out_json, args.crop, args.threads,
                                     precision=args.precision,
                                     extra_args=("--view-rule", args.view_rule,
-                                                "--subpixel" if args.subpixel else "--no-subpixel"))
+                                                "--subpixel" if args.subpixel else "--no-subpixel",
+                                                "--left-right-check" if args.left_right_check
+                                                else "--no-left-right-check"))
     with open(out_json + ".run", "w") as f:
         json.dump({"key": key, "summary": summary, "wall_s": seconds}, f)
     return summary, seconds
@@ -417,6 +422,9 @@ def build_parser():
     p.add_argument("--jdr-radius", type=float, default=None, metavar="PX",
                    help="JDR radius in original pixels (default: the official 0.5 x input size / 10, "
                         "6.4 px for the 128-px model; the paper's 256-px input gives 12.8)")
+    p.add_argument("--no-left-right-check", dest="left_right_check", action="store_false",
+                   help="triangulate each view's left/right labels as the network gave them (by "
+                        "default they are checked against the other views, as the nodelets do)")
     p.add_argument("--no-subpixel", dest="subpixel", action="store_false",
                    help="the official decoding (each joint at its heatmap cell, TEST.POST_PROCESS "
                         "false); by default each peak is refined between cells, as the nodelets "
@@ -474,7 +482,7 @@ def main(argv=None):
         metrics.update({"model": os.path.abspath(model), "pipeline_summaries": summaries,
                         "pipeline_wall_s": None if wall is None else round(wall, 2), "crop": args.crop,
                         "precision": args.precision, "view_rule": args.view_rule,
-                        "subpixel": args.subpixel,
+                        "subpixel": args.subpixel, "left_right_check": args.left_right_check,
                         "gpe_frame": meta.get("gpe_frame"), "fusion": meta.get("fusion"),
                         "provenance": meta.get("provenance")})
         results.setdefault(bench, {})[label] = metrics

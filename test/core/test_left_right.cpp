@@ -83,6 +83,17 @@ TEST(LeftRight, CleanViewsAreLeftAlone) {
     for (int j = 0; j < kNumJoints; ++j) EXPECT_EQ(views[v].joints[j].x, before[v].joints[j].x);
 }
 
+TEST(LeftRight, TwoAgainstTwoEquallyConfidentViewsKeepTheFirstViewsLabels) {
+  // No geometry can tell which half is right: the first qualifying view keeps its labels.
+  const auto cams = h36mCameras();
+  auto views = project(cams, skeleton3d(), 1.0);
+  const auto first = views[0].joints[jointIndex("lkne")];
+  exchange(views[2], "kne");
+  exchange(views[3], "kne");
+  EXPECT_EQ(assignLeftRight(views, TriangulationOptions()), 2);
+  EXPECT_EQ(views[0].joints[jointIndex("lkne")].x, first.x);
+}
+
 TEST(LeftRight, ExchangedLabelsInAMinorityOfViewsArePutBack) {
   const auto cams = h36mCameras();
   const auto X = skeleton3d();
@@ -115,8 +126,13 @@ TEST(LeftRight, TriangulationNoLongerCollapsesTheLimbs) {
   const auto cams = h36mCameras();
   const auto X = skeleton3d();
   auto views = project(cams, X, 1.5);
-  exchange(views[0], "kne");
-  exchange(views[1], "kne");  // two of four views: as labelled, the knees are inconsistent
+  // Two of four views exchanged: as labelled, the knees are inconsistent. Two against two is a
+  // tie for the geometry; the exchanged views are the less confident ones, as with a network
+  // unsure of the side.
+  for (int v = 0; v < 2; ++v) {
+    exchange(views[v], "kne");
+    for (const char* knee : {"lkne", "rkne"}) views[v].joints[jointIndex(knee)].confidence = 0.5f;
+  }
   exchange(views[2], "wri");
   TriangulationOptions off;
   off.left_right_check = false;
