@@ -6,6 +6,7 @@
 #include <random>
 #include <string>
 
+#include "h36m_cameras.h"
 #include "transfusion_pose/left_right.h"
 #include "transfusion_pose/rig.h"
 #include "transfusion_pose/skeleton.h"
@@ -14,14 +15,6 @@
 using namespace transfusion_pose;
 
 namespace {
-
-const std::string kRig = std::string(TRANSFUSION_POSE_SOURCE_DIR) + "/config/rigs/h36m_s9.yaml";
-
-std::vector<CameraModel> h36mCameras() {
-  std::vector<CameraModel> cams;
-  for (const RigCamera& rc : loadRig(kRig).cameras) cams.push_back(rc.model());
-  return cams;
-}
 
 // A walking H36M-like skeleton in metres (world z up): the legs and arms apart, joint order of
 // skeleton.h.

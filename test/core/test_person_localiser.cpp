@@ -7,20 +7,13 @@
 #include <fstream>
 #include <stdexcept>
 
+#include "h36m_cameras.h"
 #include "transfusion_pose/person_localiser.h"
 #include "transfusion_pose/rig.h"
 
 using namespace transfusion_pose;
 
 namespace {
-
-const std::string kRig = std::string(TRANSFUSION_POSE_SOURCE_DIR) + "/config/rigs/h36m_s9.yaml";
-
-std::vector<CameraModel> h36mCameras() {
-  std::vector<CameraModel> cams;
-  for (const RigCamera& rc : loadRig(kRig).cameras) cams.push_back(rc.model());
-  return cams;
-}
 
 std::vector<float> gaussian(int n, double cx, double cy, double sigma) {
   std::vector<float> hm(static_cast<size_t>(n) * n);

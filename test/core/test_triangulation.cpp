@@ -7,6 +7,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "h36m_cameras.h"
 #include "transfusion_pose/rig.h"
 #include "transfusion_pose/skeleton.h"
 #include "transfusion_pose/triangulation.h"
@@ -14,14 +15,6 @@
 using namespace transfusion_pose;
 
 namespace {
-
-const std::string kRig = std::string(TRANSFUSION_POSE_SOURCE_DIR) + "/config/rigs/h36m_s9.yaml";
-
-std::vector<CameraModel> h36mCameras() {
-  std::vector<CameraModel> cams;
-  for (const RigCamera& rc : loadRig(kRig).cameras) cams.push_back(rc.model());
-  return cams;
-}
 
 // A standing H36M-like skeleton in metres (world z up), joint order of skeleton.h.
 std::vector<Eigen::Vector3d> skeleton3d() {
