@@ -134,7 +134,9 @@ def read_curve(path):
     return runs
 
 
-def plot_long_run(csv_path, out_png, target_mpjpe=80.0, target_collapse=5.0):
+def plot_long_run(csv_path, out_png, target_mpjpe=80.0, target_collapse=5.0,
+                  setting="GT-root crops, the official decoding without the left/right check "
+                        "(evaluate.py --no-subpixel --no-left-right-check)"):
     """MPJPE, left/right collapse and JDR per benchmark against training pairs seen, one line
     style per run (the fusion model solid, the single-view baseline dashed), with the targets."""
     runs = read_curve(csv_path)
@@ -155,6 +157,7 @@ def plot_long_run(csv_path, out_png, target_mpjpe=80.0, target_collapse=5.0):
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=6, ncol=2)
+    fig.suptitle(setting, fontsize=9)
     fig.tight_layout()
     fig.savefig(out_png, dpi=80)
     plt.close(fig)
