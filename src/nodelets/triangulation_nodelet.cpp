@@ -1,9 +1,9 @@
 // TriangulationNodelet: gathers the Keypoints2D of every camera of the rig by stamp
 // (InstantGrouper: all live cameras reported, or ~max_wait with whatever >= ~min_views came),
-// triangulates, runs the core's JointFilter (~filter: smoothing, gap prediction) and publishes
-// Skeleton3D (also the crop feedback of the pair nodelet), rviz markers and REP-155 TF frames.
+// checks each view's left/right labels and triangulates, runs the core's JointFilter (~filter)
+// and publishes Skeleton3D (also the pair nodelet's crop feedback), rviz markers and REP-155 TF.
 // A dead or late camera never stalls the output; stamps going backwards (bag loop) reset it.
-// The view rule and its thresholds are tunable at run time (cfg/Triangulation.cfg).
+// The view rule, its thresholds and the check are tunable at run time (cfg/Triangulation.cfg).
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <nodelet/nodelet.h>
 #include <sensor_msgs/CameraInfo.h>
@@ -83,8 +83,8 @@ class TriangulationNodelet : public nodelet::Nodelet {
   std::atomic<uint64_t> callback_errors_{0};
   ros::Time last_now_;
   bool delete_all_ = true;  // DELETEALL leads the next MarkerArray (start, reset)
-  uint64_t published_complete_ = 0, published_partial_ = 0, dropped_few_views_ = 0;
-  uint64_t resets_ = 0, valid_skeletons_ = 0, predicted_joints_ = 0, filter_resets_ = 0;
+  uint64_t published_complete_ = 0, published_partial_ = 0, dropped_few_views_ = 0, resets_ = 0;
+  uint64_t valid_skeletons_ = 0, predicted_joints_ = 0, filter_resets_ = 0, label_exchanges_ = 0;
   RunningStats latency_ms_, views_used_;
   HealthWindow<2> health_{10.0};  // keypoints received, skeletons published
 };
@@ -263,8 +263,9 @@ void TriangulationNodelet::publish(const Grouper::Instant& instant) {
     ++dropped_few_views_;
     return;
   }
-  const FilteredSkeleton filtered =
-      filter_->update(stamp.toSec(), triangulateViews(views, params_.triangulation));
+  const Skeleton3DEstimate estimate = triangulateViews(views, params_.triangulation);
+  label_exchanges_ += static_cast<uint64_t>(estimate.left_right_exchanges);
+  const FilteredSkeleton filtered = filter_->update(stamp.toSec(), estimate);
   if (filtered.reset) ++filter_resets_;
   std_msgs::Header header;
   header.stamp = stamp;
@@ -330,6 +331,7 @@ void TriangulationNodelet::diagnose(diagnostic_updater::DiagnosticStatusWrapper&
   status.add("skeletons with a root", valid_skeletons_);
   status.add("stamps dropped (too few views)", dropped_few_views_ + g.dropped_few_views);
   status.add("late keypoints", g.late);
+  status.add("left/right labels exchanged", label_exchanges_);
   status.add("wait for views ms", grouper_->wait() * 1e3);
   status.add("resets (time went back)", resets_);
   status.add("callback errors", callback_errors_.load());

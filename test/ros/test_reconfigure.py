@@ -54,8 +54,18 @@ class Reconfigure(unittest.TestCase):
         # Without the outlier-view rejection, which could also drop the exchanged views.
         cls.client.update_configuration({"view_rule": "weighted", "min_confidence": 0.05,
                                          "max_reprojection_error": 0.0})
+        cls.exchanges = {"before": cls._exchanges()}
         cls.phase("exchanged", None, exchange_knees=True)
+        cls.exchanges["exchanged"] = cls._exchanges()
         cls.phase("unchecked", {"left_right_check": False}, exchange_knees=True)
+        cls.exchanges["unchecked"] = cls._exchanges()
+
+    @classmethod
+    def _exchanges(cls):
+        """The triangulation's 'left/right labels exchanged' counter, once the diagnostics (1 Hz)
+        have caught up with the last phase."""
+        time.sleep(2.5)
+        return int(cls.rec.triangulation_diagnostics().get("left/right labels exchanged", -1))
 
     @classmethod
     def _on_log(cls, msg):
@@ -133,6 +143,12 @@ class Reconfigure(unittest.TestCase):
         # exact keypoints: exact knees when checked; pulled 1-6 cm toward each other when not
         self.assertGreater(min(unchecked), 0.005, unchecked)
         self.assertFalse(self.responses["unchecked"]["left_right_check"])
+        # counted in the diagnostics: cam3 and cam4 per instant while checked, none when not
+        e = self.exchanges
+        self.assertGreaterEqual(e["before"], 0, e)
+        self.assertGreaterEqual(e["exchanged"] - e["before"], 2 * (FRAMES - 1), e)
+        self.assertLessEqual(e["exchanged"] - e["before"], 2 * FRAMES, e)
+        self.assertEqual(e["unchecked"], e["exchanged"], e)
 
     def test_pair_nodelet_takes_and_clamps(self):
         client = dynamic_reconfigure.client.Client("/pair_fusion", timeout=60)
