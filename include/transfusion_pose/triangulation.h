@@ -57,6 +57,10 @@ struct Skeleton3DEstimate {
   bool valid = false;  // root joint valid
 };
 
+// Whether a view's joint may take part: finite and valid with a positive confidence, and under
+// the weighted rule at least min_confidence (the official rule then picks by its own threshold).
+bool jointQualifies(const Joint2D& joint, const TriangulationOptions& options);
+
 // Plain (weighted) DLT on undistorted pixels. Needs >= 2 projections; throws std::invalid_argument.
 Eigen::Vector3d triangulateDlt(const std::vector<Eigen::Matrix<double, 3, 4>>& projections,
                                const std::vector<Eigen::Vector2d>& undistorted_pixels,

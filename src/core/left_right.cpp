@@ -13,14 +13,6 @@ namespace {
 constexpr double kDefaultTruncation = 20.0;  // px, when max_reprojection_error is off
 constexpr double kExchangeCost = 0.5;        // of the truncation, per exchanged label
 
-bool qualifies(const Joint2D& j, const TriangulationOptions& o) {
-  if (!(j.valid && std::isfinite(j.x) && std::isfinite(j.y) && std::isfinite(j.confidence)))
-    return false;
-  return o.rule == TriangulationOptions::ViewRule::kWeighted
-             ? j.confidence >= o.min_confidence && j.confidence > 0
-             : j.confidence > 0;
-}
-
 struct Candidate {
   int view;
   const CameraModel* camera;
@@ -83,7 +75,7 @@ int assignLeftRight(std::vector<View2D>& views, const TriangulationOptions& opti
       const View2D& view = views[v];
       if (!view.camera || static_cast<int>(view.joints.size()) != kNumJoints) continue;
       const Joint2D &l = view.joints[left], &r = view.joints[right];
-      if (!qualifies(l, options) || !qualifies(r, options)) continue;
+      if (!jointQualifies(l, options) || !jointQualifies(r, options)) continue;
       Candidate c{v, view.camera, {}, {}, weighted ? 0.5 * (l.confidence + r.confidence) : 1.0};
       c.pixel[0] = Eigen::Vector2d(l.x, l.y);
       c.pixel[1] = Eigen::Vector2d(r.x, r.y);

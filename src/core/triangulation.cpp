@@ -54,6 +54,12 @@ std::vector<int> officialViews(const std::vector<Joint2D>& obs, const Triangulat
 
 }  // namespace
 
+bool jointQualifies(const Joint2D& joint, const TriangulationOptions& options) {
+  if (!usable(joint) || !(joint.confidence > 0)) return false;
+  return options.rule != TriangulationOptions::ViewRule::kWeighted ||
+         joint.confidence >= options.min_confidence;
+}
+
 Eigen::Vector3d triangulateDlt(const std::vector<Eigen::Matrix<double, 3, 4>>& projections,
                                const std::vector<Eigen::Vector2d>& undistorted_pixels,
                                const std::vector<double>& weights) {
@@ -111,9 +117,7 @@ TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& camera
     used = officialViews(observations, options);
   } else {
     for (int i = 0; i < static_cast<int>(observations.size()); ++i)
-      if (usable(observations[i]) && observations[i].confidence >= options.min_confidence &&
-          observations[i].confidence > 0)
-        used.push_back(i);
+      if (jointQualifies(observations[i], options)) used.push_back(i);
   }
   const bool weighted = options.rule == TriangulationOptions::ViewRule::kWeighted;
   result.views = used;

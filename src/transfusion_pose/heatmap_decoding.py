@@ -48,9 +48,11 @@ def _gaussian_offset(left, centre, right):
 
 def _refine(hm, x, y):
     h, w = hm.shape
-    hm = hm.astype(np.float64)
-    dx = _gaussian_offset(hm[y, x - 1], hm[y, x], hm[y, x + 1]) if 0 < x < w - 1 else 0.0
-    dy = _gaussian_offset(hm[y - 1, x], hm[y, x], hm[y + 1, x]) if 0 < y < h - 1 else 0.0
+
+    def v(yy, xx):  # one value as float64, as the C++ doubles (not the whole map)
+        return float(hm[yy, xx])
+    dx = _gaussian_offset(v(y, x - 1), v(y, x), v(y, x + 1)) if 0 < x < w - 1 else 0.0
+    dy = _gaussian_offset(v(y - 1, x), v(y, x), v(y + 1, x)) if 0 < y < h - 1 else 0.0
     return dx, dy
 
 
