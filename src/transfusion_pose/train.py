@@ -226,7 +226,11 @@ def main(argv=None):
     if ema is not None and ck is not None and "ema" in ck:
         ema.model.load_state_dict(ck["ema"])
     loader, val = data_loader(args, sets, step)
-    return engine.fit(args, model, optimizer, scheduler, step, best, ema, loader, val)
+    try:
+        return engine.fit(args, model, optimizer, scheduler, step, best, ema, loader, val)
+    finally:
+        del loader
+        train_data.end_data_workers()
 
 
 if __name__ == "__main__":

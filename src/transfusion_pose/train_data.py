@@ -8,6 +8,7 @@ jitter); DatasetStream walks a finite dataset in epochs. Both are pure functions
 (seed, step), so a resumed run sees the batches it would have seen.
 """
 import dataclasses
+import multiprocessing
 import os
 import signal
 import time
@@ -272,6 +273,17 @@ class PairStream(torch.utils.data.IterableDataset):
                                           a.image_size, a.gpe_frame, supervised))
             yield collate(batch)
             step += nworkers
+
+
+def end_data_workers():
+    """End this process's data workers before it exits. After a stop with validation on, the
+    main process returned but never exited: multiprocessing's exit handler terminates its
+    children and then joins them, and the worker, which ignores SIGTERM (see PairStream), was
+    still alive (also after a gc.collect()). A worker holds nothing a resumed run does not
+    rebuild (a sample it was rendering leaves a lock that goes stale), so it is killed."""
+    for proc in multiprocessing.active_children():
+        proc.kill()
+        proc.join()
 
 
 # Samples per reuse block: a reused sample comes back ~REUSE_BLOCK samples later.

@@ -2,6 +2,10 @@
 import csv
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -490,3 +494,37 @@ def test_benchmark_prints_one_json_line(tmp_path, monkeypatch, capsys):
         assert result[key] >= 0, key
     assert result["ratio"] == pytest.approx(result["fast_pairs_per_s"] / result["fp32_pairs_per_s"],
                                             rel=0.01)
+
+
+def test_a_stopped_run_with_a_data_worker_exits(tmp_path):
+    """SIGTERM (a stop of the long run): the run checkpoints and exits, its data worker with it.
+    The worker ignores SIGTERM, which only the main process acts on, so multiprocessing's exit
+    handler (terminate, then join) used to wait for it forever."""
+    repo = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
+    out = tmp_path / "run"
+    cmd = [sys.executable, os.path.join(repo, "scripts", "train.py")] + TINY + [
+        "--workers", "1", "--out", str(out), "--steps", "100000", "--ckpt-every", "100000",
+        "--val-every", "1", "--ema", "0.9", "--cache-dir", str(tmp_path)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        log = out / "train.csv"
+        for _ in range(600):  # the first logged step (a hang guard, not a speed bound)
+            if log.is_file() and len(log.read_text().splitlines()) > 2:
+                break
+            assert proc.poll() is None, proc.communicate()[0]
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        try:
+            text = proc.communicate(timeout=120)[0]
+        except subprocess.TimeoutExpired:
+            pytest.fail("train.py did not exit after SIGTERM: its data worker was left waiting")
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 0, text
+    assert "stopped by signal 15" in text
+    ckpts = checkpoints.checkpoint_paths(str(out / "checkpoints"))
+    assert ckpts and checkpoints.load_checkpoint(ckpts[-1])["step"] >= 2
+    assert (out / "model_latest.pt").is_file()
