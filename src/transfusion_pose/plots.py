@@ -143,7 +143,7 @@ def plot_long_run(csv_path, out_png, target_mpjpe=80.0, target_collapse=5.0,
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
     panels = (("mpjpe", "MPJPE (mm)", target_mpjpe), ("collapse", "L/R collapse (%)", target_collapse),
               ("jdr", "JDR (%)", None))
-    styles = {"fusion": "o-", "single_view": "s--"}
+    styles = {"fusion": "o-", "fusion restart": "D-.", "single_view": "s--"}
     for ax, (metric, title, target) in zip(axes, panels):
         for run, rows in runs.items():
             x = [r["pairs_k"] for r in rows]
