@@ -23,8 +23,10 @@ const std::vector<std::pair<int, int>>& leftRightPairs();
 // complement differ only by which side is called left: of the two, the cheaper one is taken, and
 // on a tie the first qualifying view keeps its labels. Exchanges the joints in `views` in place;
 // returns how many (view, pair) labels it exchanged. Pairs seen by more than kMaxLeftRightViews
-// views are left as they are (2^(n-1) combinations).
+// views (2^(n-1) combinations) are checked greedily instead: single exchanges from the network's
+// labels while one lowers the cost; pairs seen by more than kMaxLeftRightGreedyViews are left.
 constexpr int kMaxLeftRightViews = 10;
+constexpr int kMaxLeftRightGreedyViews = 64;
 int assignLeftRight(std::vector<View2D>& views, const TriangulationOptions& options);
 
 }  // namespace transfusion_pose

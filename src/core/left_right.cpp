@@ -3,6 +3,7 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <utility>
 
 #include "transfusion_pose/skeleton.h"
@@ -36,7 +37,7 @@ Eigen::Matrix4d normalRows(const Eigen::Matrix<double, 3, 4>& P, const Eigen::Ve
 // Sum over the candidates of weight x truncated reprojection error of one side, with the labels
 // of the views in `exchanged` swapped; the point from the smallest eigenvector of the summed
 // normal matrix (the DLT solution, cheaper than an SVD per combination).
-double sideCost(const std::vector<Candidate>& c, unsigned exchanged, int side, double truncation) {
+double sideCost(const std::vector<Candidate>& c, uint64_t exchanged, int side, double truncation) {
   Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
   for (size_t i = 0; i < c.size(); ++i) m += c[i].normal[(exchanged >> i & 1u) ? 1 - side : side];
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> solver(m);
@@ -49,6 +50,61 @@ double sideCost(const std::vector<Candidate>& c, unsigned exchanged, int side, d
     cost += c[i].weight * (std::isfinite(e) ? std::min(e, truncation) : truncation);
   }
   return cost;
+}
+
+// Geometry of both sides plus the exchange penalty of combination m or of its complement (the
+// same geometry, the sides renamed), whichever is cheaper; *chosen gets that one.
+double combinationCost(const std::vector<Candidate>& c, uint64_t m, double truncation,
+                       uint64_t* chosen) {
+  const int n = static_cast<int>(c.size());
+  const uint64_t all = n >= 64 ? ~uint64_t{0} : (uint64_t{1} << n) - 1u;
+  double penalty = 0.0, complement = 0.0;
+  for (int i = 0; i < n; ++i)
+    ((m >> i & 1u) ? penalty : complement) += kExchangeCost * truncation * c[i].weight;
+  *chosen = penalty <= complement ? m : (all & ~m);
+  return sideCost(c, m, 0, truncation) + sideCost(c, m, 1, truncation) +
+         std::min(penalty, complement);
+}
+
+// Every combination with the first view's bit fixed (the complement covers the rest).
+uint64_t exhaustiveBest(const std::vector<Candidate>& c, double truncation) {
+  const int n = static_cast<int>(c.size());
+  uint64_t best = 0;
+  double best_cost = 0.0;
+  for (uint64_t mask = 0; mask < (uint64_t{1} << (n - 1)); ++mask) {
+    uint64_t chosen = 0;
+    const double cost = combinationCost(c, mask << 1, truncation, &chosen);
+    if (mask == 0 || cost < best_cost) {
+      best = chosen;
+      best_cost = cost;
+    }
+  }
+  return best;
+}
+
+// Too many views for every combination: from the network's labels, the single exchange that
+// lowers the cost most, while one does (a local minimum; a minority of exchanged views, the
+// network's failure, is undone one view at a time).
+uint64_t greedyBest(const std::vector<Candidate>& c, double truncation) {
+  const int n = static_cast<int>(c.size());
+  uint64_t current = 0, chosen = 0;
+  double cost = combinationCost(c, current, truncation, &chosen);
+  for (int pass = 0; pass < n; ++pass) {
+    uint64_t best = current;
+    double best_cost = cost;
+    for (int i = 0; i < n; ++i) {
+      uint64_t named = 0;
+      const double trial = combinationCost(c, current ^ (uint64_t{1} << i), truncation, &named);
+      if (trial < best_cost) {
+        best = named;
+        best_cost = trial;
+      }
+    }
+    if (best_cost >= cost) break;
+    current = best;
+    cost = best_cost;
+  }
+  return current;
 }
 
 }  // namespace
@@ -89,26 +145,9 @@ int assignLeftRight(std::vector<View2D>& views, const TriangulationOptions& opti
       if (finite) candidates.push_back(c);
     }
     const int n = static_cast<int>(candidates.size());
-    if (n < 2 || n > kMaxLeftRightViews) continue;
-    // Exchanging every view's labels only renames the sides: the geometry of a combination and of
-    // its complement is the same, so the first view's bit is fixed and the cheaper penalty taken.
-    const unsigned all = (1u << n) - 1u;
-    unsigned best = 0;
-    double best_cost = 0.0;
-    for (unsigned mask = 0; mask < (1u << (n - 1)); ++mask) {
-      const unsigned m = mask << 1;
-      double penalty = 0.0, complement = 0.0;
-      for (int i = 0; i < n; ++i)
-        ((m >> i & 1u) ? penalty : complement) += kExchangeCost * truncation * candidates[i].weight;
-      const double geometry =
-          sideCost(candidates, m, 0, truncation) + sideCost(candidates, m, 1, truncation);
-      const unsigned chosen = penalty <= complement ? m : (all & ~m);
-      const double cost = geometry + std::min(penalty, complement);
-      if (mask == 0 || cost < best_cost) {
-        best = chosen;
-        best_cost = cost;
-      }
-    }
+    if (n < 2 || n > kMaxLeftRightGreedyViews) continue;
+    const uint64_t best = n <= kMaxLeftRightViews ? exhaustiveBest(candidates, truncation)
+                                                  : greedyBest(candidates, truncation);
     for (int i = 0; i < n; ++i)
       if (best >> i & 1u) {
         std::swap(views[candidates[i].view].joints[left], views[candidates[i].view].joints[right]);

@@ -157,3 +157,26 @@ TEST(LeftRight, TooFewQualifyingViewsChangeNothing) {
   exchange(views[1], "ank");
   EXPECT_EQ(assignLeftRight(views, TriangulationOptions()), 1);  // knees only: ankles unjudged
 }
+
+TEST(LeftRight, MoreViewsThanTheExhaustiveLimitAreCheckedGreedily) {
+  // 12 views (the four H36M cameras three times, independent noise): too many for every
+  // combination, so single exchanges from the network's labels put the odd views back.
+  const auto four = h36mCameras();
+  std::vector<CameraModel> cams;
+  for (int k = 0; k < 3; ++k) cams.insert(cams.end(), four.begin(), four.end());
+  ASSERT_GT(static_cast<int>(cams.size()), kMaxLeftRightViews);
+  const auto X = skeleton3d();
+  const auto truth = project(cams, X, 1.5);
+  auto views = truth;
+  exchange(views[1], "kne");
+  exchange(views[6], "kne");
+  exchange(views[11], "kne");
+  exchange(views[4], "wri");
+  EXPECT_EQ(assignLeftRight(views, TriangulationOptions()), 4);
+  for (size_t v = 0; v < views.size(); ++v)
+    for (int j = 0; j < kNumJoints; ++j)
+      EXPECT_EQ(views[v].joints[j].x, truth[v].joints[j].x) << "view " << v << " joint " << j;
+  // Clean views stay as they are.
+  auto clean = truth;
+  EXPECT_EQ(assignLeftRight(clean, TriangulationOptions()), 0);
+}
