@@ -87,8 +87,8 @@ uint64_t exhaustiveBest(const std::vector<Candidate>& c, double truncation) {
 // network's failure, is undone one view at a time).
 uint64_t greedyBest(const std::vector<Candidate>& c, double truncation) {
   const int n = static_cast<int>(c.size());
-  uint64_t current = 0, chosen = 0;
-  double cost = combinationCost(c, current, truncation, &chosen);
+  uint64_t current = 0;  // the network's labels: its own naming (no exchange, no penalty)
+  double cost = combinationCost(c, current, truncation, &current);
   for (int pass = 0; pass < n; ++pass) {
     uint64_t best = current;
     double best_cost = cost;

@@ -229,7 +229,6 @@ def main(argv=None):
     try:
         return engine.fit(args, model, optimizer, scheduler, step, best, ema, loader, val)
     finally:
-        del loader
         train_data.end_data_workers()
 
 

@@ -49,6 +49,14 @@ void exchange(View2D& view, const char* limb) {
             view.joints[jointIndex(std::string("r") + limb)]);
 }
 
+// The check only swaps labels: every joint is exactly where `expected` has it.
+void expectJoints(const std::vector<View2D>& views, const std::vector<View2D>& expected) {
+  ASSERT_EQ(views.size(), expected.size());
+  for (size_t v = 0; v < views.size(); ++v)
+    for (int j = 0; j < kNumJoints; ++j)
+      EXPECT_EQ(views[v].joints[j].x, expected[v].joints[j].x) << "view " << v << " joint " << j;
+}
+
 double jointError(const Skeleton3DEstimate& s, const std::vector<Eigen::Vector3d>& X,
                   const char* name) {
   return (s.joints[jointIndex(name)].position - X[jointIndex(name)]).norm();
@@ -72,8 +80,7 @@ TEST(LeftRight, CleanViewsAreLeftAlone) {
   auto views = project(cams, skeleton3d(), 1.5);
   const auto before = views;
   EXPECT_EQ(assignLeftRight(views, TriangulationOptions()), 0);
-  for (size_t v = 0; v < views.size(); ++v)
-    for (int j = 0; j < kNumJoints; ++j) EXPECT_EQ(views[v].joints[j].x, before[v].joints[j].x);
+  expectJoints(views, before);
 }
 
 TEST(LeftRight, TwoAgainstTwoEquallyConfidentViewsKeepTheFirstViewsLabels) {
@@ -97,9 +104,7 @@ TEST(LeftRight, ExchangedLabelsInAMinorityOfViewsArePutBack) {
   exchange(views[2], "wri");
   exchange(views[3], "elb");
   EXPECT_EQ(assignLeftRight(views, TriangulationOptions()), 4);
-  for (size_t v = 0; v < views.size(); ++v)
-    for (int j = 0; j < kNumJoints; ++j)
-      EXPECT_EQ(views[v].joints[j].x, truth[v].joints[j].x) << "view " << v << " joint " << j;
+  expectJoints(views, truth);
 }
 
 TEST(LeftRight, TheGlobalLabellingFollowsTheMajorityOfViews) {
@@ -173,9 +178,7 @@ TEST(LeftRight, MoreViewsThanTheExhaustiveLimitAreCheckedGreedily) {
   exchange(views[11], "kne");
   exchange(views[4], "wri");
   EXPECT_EQ(assignLeftRight(views, TriangulationOptions()), 4);
-  for (size_t v = 0; v < views.size(); ++v)
-    for (int j = 0; j < kNumJoints; ++j)
-      EXPECT_EQ(views[v].joints[j].x, truth[v].joints[j].x) << "view " << v << " joint " << j;
+  expectJoints(views, truth);
   // Clean views stay as they are.
   auto clean = truth;
   EXPECT_EQ(assignLeftRight(clean, TriangulationOptions()), 0);
