@@ -7,6 +7,8 @@ dataset folders (one world = rig, room, occluders, person per folder) of --frame
   synth_seen    4-camera rigs of training samples (train seed 0), with new rooms/people/poses:
                 the reference for how much accuracy unseen rigs cost
   h36m_s9       the Human3.6M S9 rig (config/rigs/h36m_s9.yaml) with synthetic bodies, occluders
+--split selection gives other worlds of the same three kinds (folders NAME_selection): choose a
+checkpoint there, then report it on the default test split, whose numbers the choice did not see.
 Real data instead of the benchmarks: --dataset h36m --root DIR (H36M-Toolbox data: the
 protocol's test subjects, written once in the offline layout with the images linked, see
 datasets.py) or --dataset offline --root DIR (rig.yaml + frames + gt.json folders).
@@ -47,6 +49,28 @@ BENCHMARKS = {
     "h36m_s9": dict(seed=BENCHMARK_SEED_BASE + 1000,
                     rig=os.path.join(REPO, "config", "rigs", "h36m_s9.yaml"), cameras=4),
 }
+# Two splits of each benchmark, never the same worlds: "selection" chooses between checkpoints,
+# "test" reports the chosen one (choosing on the reported sets would bias it low). A split shifts
+# the world seeds (and synth_seen's training-rig index) by its offsets; parts must stay below
+# MAX_PARTS so that no two benchmarks or splits share a seed.
+SPLITS = {"test": dict(seed_offset=0, rig_offset=0, suffix=""),
+          "selection": dict(seed_offset=500, rig_offset=100, suffix="_selection")}
+MAX_PARTS = 100
+
+
+def benchmark_worlds(name, split, parts):
+    """[(folder name, world seed, training-rig index or None)] of `parts` worlds of benchmark
+    `name` in `split`."""
+    if name not in BENCHMARKS:
+        raise ValueError(f"--benchmarks: unknown benchmark {name!r} (known: {sorted(BENCHMARKS)})")
+    if split not in SPLITS:
+        raise ValueError(f"--split: unknown split {split!r} (known: {sorted(SPLITS)})")
+    if not 1 <= parts <= MAX_PARTS:
+        raise ValueError(f"--parts: must lie in [1, {MAX_PARTS}], got {parts}")
+    spec, sp = BENCHMARKS[name], SPLITS[split]
+    rig_index = (lambda k: k + sp["rig_offset"]) if spec["rig"] == TRAINING_RIG else (lambda k: None)
+    return [(name + sp["suffix"], spec["seed"] + sp["seed_offset"] + k, rig_index(k))
+            for k in range(parts)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -215,13 +239,13 @@ def find_binary(explicit, candidates, name):
                      f"bash {os.path.join(REPO, 'scripts', 'setup.sh')}")
 
 
-def ensure_benchmark(name, root, parts, frames, regenerate=False):
-    """Generate (or reuse) benchmark `name`: folders root/name/part<k>, k < parts, each a dataset
-    of `frames` frames with seed spec.seed + k. Returns the list of folders."""
+def ensure_benchmark(name, root, parts, frames, regenerate=False, split="test"):
+    """Generate (or reuse) benchmark `name` of `split`: folders root/<folder>/part<k>, k < parts,
+    each a dataset of `frames` frames of its world seed (benchmark_worlds). Returns the folders."""
     spec = BENCHMARKS[name]
     dirs = []
-    for k in range(parts):
-        out = os.path.join(root, name, f"part{k}")
+    for k, (folder, seed, rig_index) in enumerate(benchmark_worlds(name, split, parts)):
+        out = os.path.join(root, folder, f"part{k}")
         dirs.append(out)
         gt = os.path.join(out, "gt.json")
         if not regenerate and os.path.isfile(os.path.join(out, "rig.yaml")) and os.path.isfile(gt):
@@ -231,10 +255,11 @@ def ensure_benchmark(name, root, parts, frames, regenerate=False):
         if os.path.isdir(out):
             shutil.rmtree(out)
         cmd = [sys.executable, os.path.join(REPO, "scripts", "make_dataset.py"), "--out", out,
-               "--frames", str(frames), "--seed", str(spec["seed"] + k), "--occluders"]
+               "--frames", str(frames), "--seed", str(seed), "--occluders"]
         rig = spec["rig"]
         if rig == TRAINING_RIG:
-            rig = training_rig_file(k, spec["cameras"], os.path.join(root, name, f"rig_part{k}.yaml"))
+            rig = training_rig_file(rig_index, spec["cameras"],
+                                    os.path.join(root, folder, f"rig_part{k}.yaml"))
         cmd += ["--rig", rig] if rig else ["--random-rig", str(spec["cameras"])]
         print("+ " + " ".join(cmd), flush=True)
         subprocess.run(cmd, check=True)
@@ -393,6 +418,9 @@ def build_parser():
     p.add_argument("--benchmarks", nargs="+", choices=sorted(BENCHMARKS), default=sorted(BENCHMARKS))
     p.add_argument("--bench-dir", default=os.path.join(REPO, "runs", "benchmarks"),
                    help="where benchmark sets are generated / reused")
+    p.add_argument("--split", choices=sorted(SPLITS), default="test",
+                   help="test: the reported benchmark sets; selection: other worlds of the same "
+                        "kinds, for choosing between checkpoints without biasing the test numbers")
     p.add_argument("--parts", type=int, default=4, help="dataset folders (worlds) per benchmark")
     p.add_argument("--frames", type=int, default=25, help="frames per folder")
     p.add_argument("--regenerate", action="store_true", help="rebuild the benchmark sets")
@@ -438,7 +466,8 @@ def dataset_parts(args, protocol):
     if args.dataset == "synth":
         if args.root:
             raise ValueError("--root: only with --dataset h36m or offline")
-        return {b: ensure_benchmark(b, args.bench_dir, args.parts, args.frames, args.regenerate)
+        return {b: ensure_benchmark(b, args.bench_dir, args.parts, args.frames, args.regenerate,
+                                    args.split)
                 for b in args.benchmarks}
     if not args.root:
         raise ValueError(f"--root: --dataset {args.dataset} needs the data set's folder")
@@ -492,7 +521,8 @@ def main(argv=None):
         for label, model in zip(labels, args.models):
             speed[label] = benchmark_speed(binary, model, args.threads, args.precision)
     table = markdown_table(results)
-    report = {"results": results, "speed": speed, "crop": args.crop, "parts": args.parts,
+    report = {"results": results, "speed": speed, "crop": args.crop, "split": args.split,
+              "parts": args.parts,
               "frames_per_part": args.frames,
               "benchmarks": {b: [os.path.abspath(d) for d in dirs] for b, dirs in benches.items()},
               "command": " ".join([os.path.basename(sys.argv[0])] + (argv or sys.argv[1:]))}

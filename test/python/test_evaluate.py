@@ -1,0 +1,37 @@
+"""evaluate.py's benchmark splits: the test worlds stay those of the card, the selection worlds
+are new, and no two benchmarks or splits share a world."""
+import pytest
+
+from transfusion_pose.evaluate import BENCHMARKS, MAX_PARTS, SPLITS, benchmark_worlds
+from transfusion_pose.train_data import BENCHMARK_SEED_BASE
+
+
+def test_the_test_split_keeps_the_reported_worlds():
+    assert benchmark_worlds("synth_unseen", "test", 2) == [
+        ("synth_unseen", BENCHMARK_SEED_BASE, None), ("synth_unseen", BENCHMARK_SEED_BASE + 1, None)]
+    assert benchmark_worlds("h36m_s9", "test", 1) == [("h36m_s9", BENCHMARK_SEED_BASE + 1000, None)]
+    assert benchmark_worlds("synth_seen", "test", 2) == [
+        ("synth_seen", BENCHMARK_SEED_BASE + 2000, 0), ("synth_seen", BENCHMARK_SEED_BASE + 2001, 1)]
+
+
+def test_no_two_benchmarks_or_splits_share_a_world():
+    seeds, rigs, folders = [], [], set()
+    for name in BENCHMARKS:
+        for split in SPLITS:
+            worlds = benchmark_worlds(name, split, MAX_PARTS)
+            assert len(worlds) == MAX_PARTS
+            folders.add(worlds[0][0])
+            seeds += [seed for _, seed, _ in worlds]
+            rigs += [rig for _, _, rig in worlds if rig is not None]
+    assert len(seeds) == len(set(seeds)) == len(BENCHMARKS) * len(SPLITS) * MAX_PARTS
+    assert len(rigs) == len(set(rigs)) == len(SPLITS) * MAX_PARTS  # synth_seen's training rigs
+    assert folders == {n + s["suffix"] for n in BENCHMARKS for s in SPLITS.values()}
+
+
+@pytest.mark.parametrize("args, match", [(("nope", "test", 1), "--benchmarks"),
+                                         (("h36m_s9", "train", 1), "--split"),
+                                         (("h36m_s9", "test", 0), "--parts"),
+                                         (("h36m_s9", "test", MAX_PARTS + 1), "--parts")])
+def test_bad_arguments_name_the_option(args, match):
+    with pytest.raises(ValueError, match=match):
+        benchmark_worlds(*args)
