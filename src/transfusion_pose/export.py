@@ -247,8 +247,9 @@ def load_exported(path):
     return module.eval(), metadata
 
 
-def load_eager_from_export(path):
-    """Rebuild the eager TransFusion (eval mode) from an exported archive's config and weights."""
+def load_eager_from_export(path, with_metadata=False):
+    """Rebuild the eager TransFusion (eval mode) from an exported archive's config and weights;
+    with_metadata: -> (model, the archive's metadata), from the same single read."""
     module, metadata = load_exported(path)
     config = TransFusionConfig.from_dict(metadata["config"])
     state = collections.OrderedDict(
@@ -256,7 +257,7 @@ def load_eager_from_export(path):
         if k.startswith(_WRAPPER_PREFIX))
     model = TransFusion(config)
     model.load_state_dict(state, strict=True)
-    return model.eval()
+    return (model.eval(), metadata) if with_metadata else model.eval()
 
 
 # ---------------------------------------------------------------------------------------------

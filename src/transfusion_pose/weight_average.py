@@ -6,12 +6,11 @@ on one trajectory (one warm-start chain, so one basin) averages that noise out a
 cost. BatchNorm running statistics are averaged like the weights; they are not re-estimated.
 """
 import argparse
-import collections
 import os
 
 import torch
 
-from transfusion_pose.export import export_torchscript, load_eager_from_export, load_exported
+from transfusion_pose.export import export_torchscript, load_eager_from_export
 
 # What must agree for an average to be a model of the same kind as its members.
 _SAME_METADATA = ("config", "gpe_frame", "union_to_h36m", "graph")
@@ -30,27 +29,27 @@ def average_exports(paths, out_path, weights=None):
     if len(weights) != len(paths) or min(weights) < 0 or sum(weights) <= 0:
         raise ValueError(f"weights: expected {len(paths)} non-negative weights with a positive "
                          f"sum, got {list(weights)}")
-    metadata = [load_exported(p)[1] for p in paths]
-    for path, meta in zip(paths[1:], metadata[1:]):
+    total = float(sum(weights))
+    metadata, average = [], None
+    for path, weight in zip(paths, weights):
+        # One read per file: the eager model (kept for the last one, which receives the
+        # average) and the metadata the members must agree on.
+        model, meta = load_eager_from_export(path, with_metadata=True)
         for key in _SAME_METADATA:
-            if meta.get(key) != metadata[0].get(key):
+            if metadata and meta.get(key) != metadata[0].get(key):
                 raise ValueError(f"models: {path} has another {key} than {paths[0]} "
                                  f"({meta.get(key)} against {metadata[0].get(key)})")
-    total = float(sum(weights))
-    average = None
-    for path, weight in zip(paths, weights):
-        state = load_eager_from_export(path).state_dict()
+        metadata.append(meta)
+        state = model.state_dict()
         if average is None:
-            average = collections.OrderedDict(
-                (k, v.double() * (weight / total) if v.is_floating_point() else v)
-                for k, v in state.items())
-        else:
-            for k, v in state.items():
-                average[k] = average[k] + v.double() * (weight / total) if v.is_floating_point() else v
-    model = load_eager_from_export(paths[-1])
-    reference = model.state_dict()
-    model.load_state_dict(collections.OrderedDict(
-        (k, v.to(reference[k].dtype)) for k, v in average.items()), strict=True)
+            average = {k: torch.zeros_like(v, dtype=torch.float64) for k, v in state.items()
+                       if v.is_floating_point()}
+        for k in average:
+            average[k] += state[k].double() * (weight / total)
+    # Integer buffers (BatchNorm's batch counters) stay those of the last model; they are passed
+    # too, since BatchNorm resets a counter that is missing from the dict to 0.
+    model.load_state_dict({k: average[k].to(v.dtype) if k in average else v
+                           for k, v in state.items()}, strict=True)
     last = metadata[-1]
     provenance = dict(last.get("provenance") or {})
     provenance.pop("exported_utc", None)
@@ -64,7 +63,7 @@ def average_exports(paths, out_path, weights=None):
 
 def build_parser():
     p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0] + "\n\n" + __doc__.split("\n\n")[1],
+        description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--models", nargs="+", required=True,
                    help="exported TorchScript models of one run (e.g. runs/exports/*.pt)")

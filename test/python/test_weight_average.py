@@ -13,6 +13,9 @@ CFG = TransFusionConfig(image_size=64)
 
 def exported(tmp_path, name, seed, cfg=CFG, gpe_frame="pair", step=None):
     model = randomize_weights(TransFusion(cfg), seed).eval()
+    for module in model.modules():  # trained-like batch counters (a random model has 0)
+        if isinstance(module, torch.nn.BatchNorm2d):
+            module.num_batches_tracked.fill_(1000 * seed)
     path = str(tmp_path / name)
     export_torchscript(model, cfg, path, gpe_frame=gpe_frame, provenance={"step": step})
     return path, model.state_dict()
