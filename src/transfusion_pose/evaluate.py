@@ -7,8 +7,9 @@ dataset folders (one world = rig, room, occluders, person per folder) of --frame
   synth_seen    4-camera rigs of training samples (train seed 0), with new rooms/people/poses:
                 the reference for how much accuracy unseen rigs cost
   h36m_s9       the Human3.6M S9 rig (config/rigs/h36m_s9.yaml) with synthetic bodies, occluders
---split selection gives other worlds of the same three kinds (folders NAME_selection): choose a
-checkpoint there, then report it on the default test split, whose numbers the choice did not see.
+--split selection gives other worlds of the same three kinds (folders NAME_selection; 12 worlds
+per kind by default, the test split 4): choose a checkpoint there, then report it on the default
+test split, whose numbers the choice did not see.
 Real data instead of the benchmarks: --dataset h36m --root DIR (H36M-Toolbox data: the
 protocol's test subjects, written once in the offline layout with the images linked, see
 datasets.py) or --dataset offline --root DIR (rig.yaml + frames + gt.json folders).
@@ -52,10 +53,23 @@ BENCHMARKS = {
 # Two splits of each benchmark, never the same worlds: "selection" chooses between checkpoints,
 # "test" reports the chosen one (choosing on the reported sets would bias it low). A split shifts
 # the world seeds (and synth_seen's training-rig index) by its offsets; parts must stay below
-# MAX_PARTS so that no two benchmarks or splits share a seed.
-SPLITS = {"test": dict(seed_offset=0, rig_offset=0, suffix=""),
-          "selection": dict(seed_offset=500, rig_offset=100, suffix="_selection")}
+# MAX_PARTS so that no two benchmarks or splits share a seed. The selection split has more worlds
+# (its default parts): on 4 worlds per kind the ranking of checkpoints did not carry over to the
+# test split (MODEL_CARD.md, session 13).
+SPLITS = {"test": dict(seed_offset=0, rig_offset=0, suffix="", parts=4),
+          "selection": dict(seed_offset=500, rig_offset=100, suffix="_selection", parts=12)}
 MAX_PARTS = 100
+
+
+def _split(split):
+    if split not in SPLITS:
+        raise ValueError(f"--split: unknown split {split!r} (known: {sorted(SPLITS)})")
+    return SPLITS[split]
+
+
+def split_parts(split, parts=None):
+    """--parts, or the split's default number of worlds per benchmark when it is None."""
+    return _split(split)["parts"] if parts is None else parts
 
 
 def benchmark_worlds(name, split, parts):
@@ -63,11 +77,10 @@ def benchmark_worlds(name, split, parts):
     `name` in `split`."""
     if name not in BENCHMARKS:
         raise ValueError(f"--benchmarks: unknown benchmark {name!r} (known: {sorted(BENCHMARKS)})")
-    if split not in SPLITS:
-        raise ValueError(f"--split: unknown split {split!r} (known: {sorted(SPLITS)})")
+    sp = _split(split)
     if not 1 <= parts <= MAX_PARTS:
         raise ValueError(f"--parts: must lie in [1, {MAX_PARTS}], got {parts}")
-    spec, sp = BENCHMARKS[name], SPLITS[split]
+    spec = BENCHMARKS[name]
     rig_index = (lambda k: k + sp["rig_offset"]) if spec["rig"] == TRAINING_RIG else (lambda k: None)
     return [(name + sp["suffix"], spec["seed"] + sp["seed_offset"] + k, rig_index(k))
             for k in range(parts)]
@@ -421,7 +434,9 @@ def build_parser():
     p.add_argument("--split", choices=sorted(SPLITS), default="test",
                    help="test: the reported benchmark sets; selection: other worlds of the same "
                         "kinds, for choosing between checkpoints without biasing the test numbers")
-    p.add_argument("--parts", type=int, default=4, help="dataset folders (worlds) per benchmark")
+    p.add_argument("--parts", type=int, default=None,
+                   help="dataset folders (worlds) per benchmark (default: 4 for the test split, "
+                        "12 for selection)")
     p.add_argument("--frames", type=int, default=25, help="frames per folder")
     p.add_argument("--regenerate", action="store_true", help="rebuild the benchmark sets")
     p.add_argument("--crop", choices=("gt", "feedback", "full"), default="gt")
@@ -483,6 +498,7 @@ def dataset_parts(args, protocol):
 def main(argv=None):
     from transfusion_pose.datasets import parse_with_protocol
     args, protocol = parse_with_protocol(build_parser(), argv)
+    args.parts = split_parts(args.split, args.parts)
     labels = args.labels or [os.path.splitext(os.path.basename(m))[0] for m in args.models]
     if len(labels) != len(args.models):
         raise ValueError(f"--labels: {len(labels)} labels for {len(args.models)} models")

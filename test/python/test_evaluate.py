@@ -2,7 +2,7 @@
 are new, and no two benchmarks or splits share a world."""
 import pytest
 
-from transfusion_pose.evaluate import BENCHMARKS, MAX_PARTS, SPLITS, benchmark_worlds
+from transfusion_pose.evaluate import BENCHMARKS, MAX_PARTS, SPLITS, benchmark_worlds, split_parts
 from transfusion_pose.train_data import BENCHMARK_SEED_BASE
 
 
@@ -35,3 +35,12 @@ def test_no_two_benchmarks_or_splits_share_a_world():
 def test_bad_arguments_name_the_option(args, match):
     with pytest.raises(ValueError, match=match):
         benchmark_worlds(*args)
+
+
+def test_each_split_has_its_default_number_of_worlds():
+    assert split_parts("test") == 4  # the card's test numbers are on these 4 worlds
+    # Choosing between checkpoints needs more worlds than reporting one (MODEL_CARD.md, session 13).
+    assert split_parts("selection") == 12
+    assert split_parts("selection", 3) == 3  # an explicit --parts wins
+    with pytest.raises(ValueError, match="--split"):
+        split_parts("train")
