@@ -499,12 +499,10 @@ def test_bf16_training_gradients_agree_with_fp32_on_the_shipped_model():
     cfg = TransFusionConfig(image_size=128, channels=len(UNION_JOINTS), dropout=0.0)
     master = TransFusion(cfg)
     master.load_state_dict(init_state(shipped, cfg))
-    sampler = make_sampler(12345, 128, scale_jitter=0.0, shift_jitter=0.0)
     sup = supervised_channels(cfg.channels, False)
-    b = collate([make_example(sample_views(sampler.sample(i)), 128, "pair", sup) for i in range(4)])
     compute = Bf16Compute(master)
 
-    def gradients(forward):
+    def gradients(forward, b):
         master.zero_grad(set_to_none=True)
         compute.train(True)
         heatmaps, gpe_out = forward(b["images"], b["rays"])
@@ -515,6 +513,12 @@ def test_bf16_training_gradients_agree_with_fp32_on_the_shipped_model():
             compute.grads_to_master()
         return master.reduce.weight.grad.flatten().clone()
 
-    bf16, fp32 = gradients(compute), gradients(master)
-    assert F.cosine_similarity(bf16, fp32, dim=0) > 0.9
-    assert 0.8 < float(bf16.norm() / fp32.norm()) < 1.25
+    # Several batches: on one batch a model can agree by chance (the session-13 weight average did
+    # on seed 12345, cosine 0.90, and not on seeds 1 and 2: 0.64 and 0.43).
+    for seed in (12345, 1, 2):
+        sampler = make_sampler(seed, 128, scale_jitter=0.0, shift_jitter=0.0)
+        b = collate([make_example(sample_views(sampler.sample(i)), 128, "pair", sup)
+                     for i in range(4)])
+        bf16, fp32 = gradients(compute, b), gradients(master, b)
+        assert F.cosine_similarity(bf16, fp32, dim=0) > 0.9, f"batch seed {seed}"
+        assert 0.8 < float(bf16.norm() / fp32.norm()) < 1.25, f"batch seed {seed}"
