@@ -1,0 +1,326 @@
+"""Choosing the checkpoint to ship, as the model card does it (models/MODEL_CARD.md, History).
+
+Every export of a long run is scored on the selection split (other worlds of the three
+benchmark kinds; the test split is reported, never used to choose). The shipped model is
+replaced only when a candidate's mean MPJPE over the three kinds is at least --margin (1 mm)
+lower than the shipped model's: neighbouring exports differ by 2-4 mm, and each replacement adds
+about 25 MB to the git history.
+
+  watch   score --shipped once, then copy each export of --run (its model_latest.pt at a
+          multiple of --every steps) to --exports/TAG_STEP.pt, score it, add it to the ledger;
+          --test-every N also scores the test split (defaults and the official decoding) at
+          multiples of N, for the card
+  score   the same for given models (weight averages, the shipped file)
+  report  the ranking, the rule's verdict against --shipped, card table rows and a plot
+
+The ledger (--exports/scores.csv) has one row per (model file, split, decoding); a model file is
+known by its MD5, so a copy or a rename is not scored twice. Evaluations take a lock in
+--exports, so a `score` beside a `watch` waits instead of sharing the cores with it.
+"""
+import argparse
+import csv
+import datetime
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+import sys
+import time
+import zipfile
+
+from transfusion_pose.evaluate import BENCHMARKS
+
+MARGIN_MM = 1.0
+LEDGER = "scores.csv"
+KINDS = sorted(BENCHMARKS)  # h36m_s9, synth_seen, synth_unseen
+METRICS = (("mpjpe", "mpjpe_mm"), ("hidden", "mpjpe_hidden_joints_mm"), ("jdr", "jdr"),
+           ("collapse", "lr_collapse"))
+FIELDS = (["label", "kind", "step", "split", "decoding", "mean"]
+          + [f"{b}_{m}" for b in KINDS for m, _ in METRICS] + ["md5", "model", "scored_utc"])
+# evaluate.py flags of each decoding: the nodelets' defaults, and the official code's.
+DECODINGS = {"defaults": [], "official": ["--no-subpixel", "--no-left-right-check"]}
+
+
+def md5_of(path):
+    h = hashlib.md5()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def export_metadata(path):
+    """The metadata.json of an exported archive (a zip; read without loading the graph), or None
+    while the file is missing or not a complete archive."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            name = next(n for n in z.namelist() if n.endswith("/extra/metadata.json"))
+            return json.loads(z.read(name))
+    except (OSError, zipfile.BadZipFile, StopIteration, ValueError):
+        return None
+
+
+def model_kind_and_step(metadata):
+    """('export' | 'average', step): an average's step is its newest member's."""
+    provenance = (metadata or {}).get("provenance") or {}
+    members = provenance.get("weight_average_of")
+    if members:
+        steps = [m.get("step") for m in members if m.get("step") is not None]
+        return "average", max(steps) if steps else None
+    return "export", provenance.get("step")
+
+
+def row_from_results(results, label):
+    """A ledger row's metrics from evaluate.py's results.json (dict) for `label`."""
+    row = {}
+    for bench in KINDS:
+        metrics = results["results"][bench][label]
+        for name, key in METRICS:
+            value = metrics[key]
+            row[f"{bench}_{name}"] = round(100 * value, 2) if name in ("jdr", "collapse") else \
+                round(value, 3)
+    row["mean"] = round(sum(row[f"{b}_mpjpe"] for b in KINDS) / len(KINDS), 3)
+    return row
+
+
+def read_ledger(exports):
+    path = os.path.join(exports, LEDGER)
+    if not os.path.isfile(path):
+        return []
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        r["mean"] = float(r["mean"])
+        r["step"] = int(r["step"]) if r["step"] not in ("", "None") else None
+    return rows
+
+
+def append_ledger(exports, row):
+    path = os.path.join(exports, LEDGER)
+    new = not os.path.isfile(path)
+    with open(path, "a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS)
+        if new:
+            writer.writeheader()
+        writer.writerow({k: row.get(k, "") for k in FIELDS})
+
+
+def verdict(rows, shipped_md5, margin=MARGIN_MM):
+    """-> (best candidate row or None, shipped row or None, whether the rule ships the candidate)
+    over the ledger's selection rows with the defaults."""
+    rows = [r for r in rows if r["split"] == "selection" and r["decoding"] == "defaults"]
+    shipped = next((r for r in rows if r["md5"] == shipped_md5), None)
+    candidates = sorted((r for r in rows if r["md5"] != shipped_md5), key=lambda r: r["mean"])
+    best = candidates[0] if candidates else None
+    ships = best is not None and (shipped is None or best["mean"] <= shipped["mean"] - margin)
+    return best, shipped, ships
+
+
+def card_row(row, bold=False):
+    """The card's table row: MPJPE / hidden joints mm / JDR % / L/R collapse % per kind, mean."""
+    cells = [" / ".join(f"{float(row[f'{b}_{m}']):.1f}" for m, _ in METRICS) for b in KINDS]
+    cells.append(f"{float(row['mean']):.1f}")
+    if bold:
+        cells = [f"**{c}**" for c in cells]
+    return f"| {row['label']} | " + " | ".join(cells) + " |"
+
+
+class ScoringLock:
+    """One evaluation at a time per exports folder (flock: released if the process dies)."""
+
+    def __init__(self, exports):
+        self.path = os.path.join(exports, ".scoring.lock")
+
+    def __enter__(self):
+        self.f = open(self.path, "w")
+        fcntl.flock(self.f, fcntl.LOCK_EX)
+        return self
+
+    def __exit__(self, *exc):
+        fcntl.flock(self.f, fcntl.LOCK_UN)
+        self.f.close()
+
+
+def evaluate_model(model, label, split, decoding, out, args):
+    """Run evaluate.py (the C++ offline_pipeline, GT-root crops) on one model -> results dict."""
+    from transfusion_pose import evaluate
+    argv = ["--models", model, "--labels", label, "--split", split, "--reuse", "--out", out,
+            "--threads", str(args.threads)] + DECODINGS[decoding]
+    if args.bench_dir:
+        argv += ["--bench-dir", args.bench_dir]
+    evaluate.main(argv)
+    with open(os.path.join(out, "results.json")) as f:
+        return json.load(f)
+
+
+def score(model, label, split, decoding, args, evaluate_fn=evaluate_model):
+    """Score `model` unless the ledger has its file for this split and decoding -> ledger row."""
+    digest = md5_of(model)
+    for r in read_ledger(args.exports):
+        if r["md5"] == digest and r["split"] == split and r["decoding"] == decoding:
+            return r
+    kind, step = model_kind_and_step(export_metadata(model))
+    out = os.path.join(args.eval_dir, f"{split}_{decoding}_{label}")
+    with ScoringLock(args.exports):
+        results = evaluate_fn(model, label, split, decoding, out, args)
+    row = {"label": label, "kind": kind, "step": step, "split": split, "decoding": decoding,
+           "md5": digest, "model": model, **row_from_results(results, label),
+           "scored_utc": datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ")}
+    append_ledger(args.exports, row)
+    print(f"{label}: {split} ({decoding}) " + " / ".join(f"{row[f'{b}_mpjpe']:.1f}" for b in KINDS)
+          + f" mm, mean {row['mean']:.2f}", flush=True)
+    return row
+
+
+def snapshot_export(run, exports, tag, every, seen):
+    """Copy the run's model_latest.pt to exports/TAG_STEP.pt when it is a new export at a
+    multiple of `every` steps (a stop's export in between is left alone) -> (path, step) or None."""
+    latest = os.path.join(run, "model_latest.pt")
+    kind, step = model_kind_and_step(export_metadata(latest))
+    if step is None or step % every or step in seen:
+        return None
+    seen.add(step)
+    path = os.path.join(exports, f"{tag}_{step}.pt")
+    if not os.path.isfile(path):
+        shutil.copyfile(latest, path + ".tmp")
+        if (export_metadata(path + ".tmp") or {}).get("provenance", {}).get("step") != step:
+            os.remove(path + ".tmp")  # replaced while copying: the next poll takes the new one
+            seen.discard(step)
+            return None
+        os.replace(path + ".tmp", path)
+    return path, step
+
+
+def watch(args, evaluate_fn=evaluate_model, polls=None):
+    """Score each new export of --run as it comes; `polls` bounds the loop (tests)."""
+    seen, n = set(), 0
+    if args.shipped and os.path.isfile(args.shipped):  # the rule's reference, once per file
+        score(args.shipped, "shipped", "selection", "defaults", args, evaluate_fn)
+    while polls is None or n < polls:
+        n += 1
+        got = snapshot_export(args.run, args.exports, args.tag, args.every, seen)
+        if got:
+            path, step = got
+            label = f"{args.tag}_{step}"
+            score(path, label, "selection", "defaults", args, evaluate_fn)
+            if args.test_every and step % args.test_every == 0:
+                for decoding in DECODINGS:
+                    score(path, label, "test", decoding, args, evaluate_fn)
+            report(args)
+        elif polls is None or n < polls:
+            time.sleep(args.poll)
+    return 0
+
+
+def plot_selection(rows, shipped, margin, out):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for kind, style in (("export", "o-"), ("average", "s")):
+        pts = sorted((r["step"], r["mean"]) for r in rows if r["kind"] == kind and r["step"] is not None)
+        if pts:
+            ax.plot(*zip(*pts), style, label=f"{kind}s (an average at its newest member's step)"
+                    if kind == "average" else "exports")
+    if shipped is not None:
+        ax.axhline(shipped["mean"], color="k", label=f"shipped ({shipped['label']})")
+        ax.axhline(shipped["mean"] - margin, color="k", ls="--", label=f"shipped - {margin:g} mm")
+    ax.set_xlabel("training step")
+    ax.set_ylabel("selection MPJPE, mean of the 3 kinds (mm)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def report(args):
+    rows = read_ledger(args.exports)
+    shipped_md5 = md5_of(args.shipped) if args.shipped and os.path.isfile(args.shipped) else None
+    best, shipped, ships = verdict(rows, shipped_md5, args.margin)
+    selection = sorted((r for r in rows if r["split"] == "selection" and r["decoding"] == "defaults"),
+                       key=lambda r: r["mean"])
+    print("selection split, defaults (MPJPE / hidden joints mm / JDR % / L/R collapse %):")
+    print("| model | " + " | ".join(KINDS) + " | mean |")
+    print("|---|" + "---|" * (len(KINDS) + 1))
+    for r in selection:
+        print(card_row(r, bold=r is best and ships))
+    for decoding in DECODINGS:
+        test = [r for r in rows if r["split"] == "test" and r["decoding"] == decoding]
+        if test:
+            print(f"test split, {decoding}:")
+            for r in sorted(test, key=lambda r: (r["step"] is None, r["step"] or 0, r["label"])):
+                print(card_row(r))
+    if best is None:
+        print("no candidate scored yet")
+    elif shipped is None:
+        print(f"best candidate {best['label']} ({best['mean']:.2f} mm); the shipped model is not "
+              f"scored (score --models {args.shipped})")
+    else:
+        print(f"best candidate {best['label']} {best['mean']:.2f} mm against the shipped "
+              f"{shipped['label']} {shipped['mean']:.2f} mm: "
+              + ("ship it" if ships else f"keep the shipped model (needs <= "
+                 f"{shipped['mean'] - args.margin:.2f})"), flush=True)
+    if selection:
+        plot_selection(selection, shipped, args.margin, os.path.join(args.exports, "selection.png"))
+    return 0
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="select_checkpoint.py", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--exports", default="runs/exports",
+                   help="folder of the exports' copies, the ledger (scores.csv) and selection.png")
+    p.add_argument("--shipped", default="models/transfusion_pose.pt",
+                   help="the model the rule compares against")
+    p.add_argument("--margin", type=float, default=MARGIN_MM,
+                   help="mm a candidate's selection mean must be under the shipped model's")
+    p.add_argument("--eval-dir", default="runs/eval", help="evaluate.py --out folders go here")
+    p.add_argument("--bench-dir", default=None, help="evaluate.py --bench-dir (default: its own)")
+    p.add_argument("--threads", type=int, default=1, help="inference threads (beside a training run: 1)")
+    sub = p.add_subparsers(dest="command", required=True)
+    w = sub.add_parser("watch", help="score each export of a run as it comes")
+    w.add_argument("--run", required=True, help="the training run's --out folder")
+    w.add_argument("--tag", required=True, help="file and label prefix of this session's exports")
+    w.add_argument("--every", type=int, default=500, help="score exports at multiples of this step")
+    w.add_argument("--test-every", type=int, default=1000,
+                   help="also the test split at multiples of this step (0: never)")
+    w.add_argument("--poll", type=float, default=60.0, help="seconds between looks at the run")
+    s = sub.add_parser("score", help="score given models on the selection split")
+    s.add_argument("--models", nargs="+", required=True)
+    s.add_argument("--labels", nargs="+", default=None, help="default: the file names")
+    s.add_argument("--test", action="store_true", help="also the test split, both decodings")
+    sub.add_parser("report", help="the ranking, the rule's verdict, card rows and the plot")
+    return p
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    os.makedirs(args.exports, exist_ok=True)
+    if args.margin < 0:
+        raise ValueError(f"--margin: expected >= 0 mm, got {args.margin}")
+    if args.command == "watch":
+        if args.every <= 0 or args.test_every < 0:
+            raise ValueError(f"--every/--test-every: expected > 0 / >= 0, got {args.every} / "
+                             f"{args.test_every}")
+        if not os.path.isdir(args.run):
+            raise ValueError(f"--run: {args.run} is not a folder")
+        return watch(args)
+    if args.command == "score":
+        labels = args.labels or [os.path.splitext(os.path.basename(m))[0] for m in args.models]
+        if len(labels) != len(args.models):
+            raise ValueError(f"--labels: {len(labels)} labels for {len(args.models)} models")
+        for m in args.models:
+            if export_metadata(m) is None:
+                raise ValueError(f"--models: {m} is not an exported model")
+        for model, label in zip(args.models, labels):
+            score(model, label, "selection", "defaults", args)
+            if args.test:
+                for decoding in DECODINGS:
+                    score(model, label, "test", decoding, args)
+    return report(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,137 @@
+"""Checkpoint selection: the card's rule (a candidate ships only when its selection mean is at
+least the margin under the shipped model's), the ledger, and a watch that scores each export of a
+run once (the evaluation itself is evaluate.py's, tested elsewhere; here a stand-in returns
+results in its format)."""
+import os
+import shutil
+
+import pytest
+
+from transfusion_pose import checkpoint_selection as cs
+from transfusion_pose.export import export_torchscript
+from transfusion_pose.model import TransFusion, TransFusionConfig, randomize_weights
+
+CFG = TransFusionConfig(image_size=64)
+
+
+def results_for(label, mpjpe):
+    """evaluate.py's results.json content for one label: {kind: MPJPE mm}."""
+    return {"results": {b: {label: {"mpjpe_mm": m, "mpjpe_hidden_joints_mm": m + 30.0,
+                                    "jdr": 0.45, "lr_collapse": 0.006}}
+                        for b, m in mpjpe.items()}}
+
+
+def ledger_row(label, mean, split="selection", decoding="defaults", md5=None):
+    return {"label": label, "mean": mean, "split": split, "decoding": decoding,
+            "md5": md5 or label, "kind": "export", "step": 0}
+
+
+def test_the_rule_needs_the_margin():
+    shipped = ledger_row("shipped", 64.24)
+    near = ledger_row("s16_17000", 63.5)
+    best, ref, ships = cs.verdict([shipped, near], "shipped")
+    assert best is near and ref is shipped and not ships  # 0.74 mm under: noise
+    far = ledger_row("s16_18000", 63.2)
+    test_only = ledger_row("s16_19000", 50.0, split="test")  # the test split never chooses
+    official = ledger_row("s16_19500", 50.0, decoding="official")
+    best, _, ships = cs.verdict([shipped, near, far, test_only, official], "shipped")
+    assert best is far and ships
+    assert cs.verdict([shipped, far], "shipped", margin=2.0)[2] is False
+    assert cs.verdict([near], None)[2] is True  # nothing shipped to beat
+    assert cs.verdict([shipped], "shipped") == (None, shipped, False)
+
+
+def test_ledger_row_and_card_row():
+    row = cs.row_from_results(results_for("m", {"h36m_s9": 68.02, "synth_seen": 60.2,
+                                                "synth_unseen": 64.44}), "m")
+    assert row["mean"] == pytest.approx((68.02 + 60.2 + 64.44) / 3, abs=1e-3)
+    assert row["h36m_s9_jdr"] == pytest.approx(45.0) and row["synth_seen_collapse"] == pytest.approx(0.6)
+    row["label"] = "16000"
+    assert cs.card_row(row) == ("| 16000 | 68.0 / 98.0 / 45.0 / 0.6 | 60.2 / 90.2 / 45.0 / 0.6 | "
+                                "64.4 / 94.4 / 45.0 / 0.6 | 64.2 |")
+    assert cs.card_row(row, bold=True).startswith("| 16000 | **68.0 / 98.0")
+
+
+def test_kind_and_step_of_exports_and_averages():
+    assert cs.model_kind_and_step({"provenance": {"step": 16000}}) == ("export", 16000)
+    avg = {"provenance": {"step": 12500, "weight_average_of": [{"step": 9000}, {"step": 12500}]}}
+    assert cs.model_kind_and_step(avg) == ("average", 12500)
+    assert cs.model_kind_and_step(None) == ("export", None)
+
+
+def export(path, step, seed=1):
+    export_torchscript(randomize_weights(TransFusion(CFG), seed).eval(), CFG, str(path),
+                       gpe_frame="pair", provenance={"step": step})
+
+
+def test_watch_scores_each_export_once(tmp_path, capsys):
+    run, exports = tmp_path / "run", tmp_path / "exports"
+    run.mkdir()
+    shipped = tmp_path / "shipped.pt"
+    export(shipped, 16000, seed=9)
+    calls = []
+
+    def fake_evaluate(model, label, split, decoding, out, args):
+        calls.append((label, split, decoding))
+        # the shipped model at 64.2 mm, step 500 at 63.6 (not enough), step 1000 at 62.0
+        m = {"shipped": 64.2, "t_500": 63.6, "t_1000": 62.0}[label]
+        return results_for(label, {b: m for b in cs.KINDS})
+
+    def args_for(*extra):
+        return cs.build_parser().parse_args(
+            ["--exports", str(exports), "--shipped", str(shipped), "--eval-dir", str(tmp_path / "eval"),
+             "watch", "--run", str(run), "--tag", "t", "--poll", "0", *extra])
+    os.makedirs(exports)
+    export(run / "model_latest.pt", 500)
+    assert cs.watch(args_for(), fake_evaluate, polls=1) == 0
+    assert calls == [("shipped", "selection", "defaults"), ("t_500", "selection", "defaults")]
+    assert (exports / "t_500.pt").is_file()
+    assert "keep the shipped model" in capsys.readouterr().out
+
+    cs.watch(args_for(), fake_evaluate, polls=2)  # a restarted watch: nothing scored twice
+    assert len(calls) == 2
+    export(run / "model_latest.pt", 517, seed=2)  # a stop's export: not at a multiple of --every
+    cs.watch(args_for(), fake_evaluate, polls=1)
+    assert len(calls) == 2 and not (exports / "t_517.pt").exists()
+
+    export(run / "model_latest.pt", 1000, seed=3)  # selection, then the test split twice
+    cs.watch(args_for(), fake_evaluate, polls=1)
+    assert calls[2:] == [("t_1000", "selection", "defaults"), ("t_1000", "test", "defaults"),
+                         ("t_1000", "test", "official")]
+    out = capsys.readouterr().out
+    assert "best candidate t_1000 62.00 mm against the shipped shipped 64.20 mm: ship it" in out
+    assert "| t_1000 | **62.0" in out
+    rows = cs.read_ledger(str(exports))
+    assert [(r["label"], r["step"], r["split"]) for r in rows] == [
+        ("shipped", 16000, "selection"), ("t_500", 500, "selection"), ("t_1000", 1000, "selection"),
+        ("t_1000", 1000, "test"), ("t_1000", 1000, "test")]
+    assert (exports / "selection.png").stat().st_size > 0
+
+    # A copy of a scored file under another name is known by its content.
+    shutil.copyfile(exports / "t_500.pt", tmp_path / "again.pt")
+    args = cs.build_parser().parse_args(["--exports", str(exports), "score", "--models",
+                                         str(tmp_path / "again.pt")])
+    assert cs.score(str(tmp_path / "again.pt"), "again", "selection", "defaults", args,
+                    fake_evaluate)["label"] == "t_500"
+    assert len(calls) == 5
+
+
+def test_a_partial_archive_is_not_an_export(tmp_path):
+    path = tmp_path / "m.pt"
+    export(path, 500)
+    assert cs.export_metadata(str(path))["provenance"]["step"] == 500
+    data = path.read_bytes()
+    (tmp_path / "half.pt").write_bytes(data[: len(data) // 2])  # a file still being written
+    assert cs.export_metadata(str(tmp_path / "half.pt")) is None
+    assert cs.export_metadata(str(tmp_path / "missing.pt")) is None
+
+
+def test_bad_arguments_name_the_option(tmp_path):
+    (tmp_path / "notes.txt").write_text("not a model")
+    with pytest.raises(ValueError, match="--models"):
+        cs.main(["--exports", str(tmp_path / "e"), "score", "--models", str(tmp_path / "notes.txt")])
+    with pytest.raises(ValueError, match="--run"):
+        cs.main(["--exports", str(tmp_path / "e"), "watch", "--run", str(tmp_path / "nope"),
+                 "--tag", "t"])
+    with pytest.raises(ValueError, match="--margin"):
+        cs.main(["--exports", str(tmp_path / "e"), "--margin", "-1", "report"])
