@@ -27,9 +27,9 @@ import os
 import shutil
 import sys
 import time
-import zipfile
 
 from transfusion_pose.evaluate import BENCHMARKS
+from transfusion_pose.export import read_metadata
 
 MARGIN_MM = 1.0
 LEDGER = "scores.csv"
@@ -48,17 +48,6 @@ def md5_of(path):
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def export_metadata(path):
-    """The metadata.json of an exported archive (a zip; read without loading the graph), or None
-    while the file is missing or not a complete archive."""
-    try:
-        with zipfile.ZipFile(path) as z:
-            name = next(n for n in z.namelist() if n.endswith("/extra/metadata.json"))
-            return json.loads(z.read(name))
-    except (OSError, zipfile.BadZipFile, StopIteration, ValueError):
-        return None
 
 
 def model_kind_and_step(metadata):
@@ -92,7 +81,7 @@ def read_ledger(exports):
         rows = list(csv.DictReader(f))
     for r in rows:
         r["mean"] = float(r["mean"])
-        r["step"] = int(r["step"]) if r["step"] not in ("", "None") else None
+        r["step"] = int(r["step"]) if r["step"] else None
     return rows
 
 
@@ -106,10 +95,15 @@ def append_ledger(exports, row):
         writer.writerow({k: row.get(k, "") for k in FIELDS})
 
 
+def selection_rows(rows):
+    """The rows the choice is made on: the selection split with the defaults."""
+    return [r for r in rows if r["split"] == "selection" and r["decoding"] == "defaults"]
+
+
 def verdict(rows, shipped_md5, margin=MARGIN_MM):
     """-> (best candidate row or None, shipped row or None, whether the rule ships the candidate)
     over the ledger's selection rows with the defaults."""
-    rows = [r for r in rows if r["split"] == "selection" and r["decoding"] == "defaults"]
+    rows = selection_rows(rows)
     shipped = next((r for r in rows if r["md5"] == shipped_md5), None)
     candidates = sorted((r for r in rows if r["md5"] != shipped_md5), key=lambda r: r["mean"])
     best = candidates[0] if candidates else None
@@ -160,7 +154,7 @@ def score(model, label, split, decoding, args, evaluate_fn=evaluate_model):
     for r in read_ledger(args.exports):
         if r["md5"] == digest and r["split"] == split and r["decoding"] == decoding:
             return r
-    kind, step = model_kind_and_step(export_metadata(model))
+    kind, step = model_kind_and_step(read_metadata(model))
     out = os.path.join(args.eval_dir, f"{split}_{decoding}_{label}")
     with ScoringLock(args.exports):
         results = evaluate_fn(model, label, split, decoding, out, args)
@@ -177,14 +171,14 @@ def snapshot_export(run, exports, tag, every, seen):
     """Copy the run's model_latest.pt to exports/TAG_STEP.pt when it is a new export at a
     multiple of `every` steps (a stop's export in between is left alone) -> (path, step) or None."""
     latest = os.path.join(run, "model_latest.pt")
-    kind, step = model_kind_and_step(export_metadata(latest))
+    _, step = model_kind_and_step(read_metadata(latest))
     if step is None or step % every or step in seen:
         return None
     seen.add(step)
     path = os.path.join(exports, f"{tag}_{step}.pt")
     if not os.path.isfile(path):
         shutil.copyfile(latest, path + ".tmp")
-        if (export_metadata(path + ".tmp") or {}).get("provenance", {}).get("step") != step:
+        if (read_metadata(path + ".tmp") or {}).get("provenance", {}).get("step") != step:
             os.remove(path + ".tmp")  # replaced while copying: the next poll takes the new one
             seen.discard(step)
             return None
@@ -213,34 +207,11 @@ def watch(args, evaluate_fn=evaluate_model, polls=None):
     return 0
 
 
-def plot_selection(rows, shipped, margin, out):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for kind, style in (("export", "o-"), ("average", "s")):
-        pts = sorted((r["step"], r["mean"]) for r in rows if r["kind"] == kind and r["step"] is not None)
-        if pts:
-            ax.plot(*zip(*pts), style, label=f"{kind}s (an average at its newest member's step)"
-                    if kind == "average" else "exports")
-    if shipped is not None:
-        ax.axhline(shipped["mean"], color="k", label=f"shipped ({shipped['label']})")
-        ax.axhline(shipped["mean"] - margin, color="k", ls="--", label=f"shipped - {margin:g} mm")
-    ax.set_xlabel("training step")
-    ax.set_ylabel("selection MPJPE, mean of the 3 kinds (mm)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-
-
 def report(args):
     rows = read_ledger(args.exports)
     shipped_md5 = md5_of(args.shipped) if args.shipped and os.path.isfile(args.shipped) else None
     best, shipped, ships = verdict(rows, shipped_md5, args.margin)
-    selection = sorted((r for r in rows if r["split"] == "selection" and r["decoding"] == "defaults"),
-                       key=lambda r: r["mean"])
+    selection = sorted(selection_rows(rows), key=lambda r: r["mean"])
     print("selection split, defaults (MPJPE / hidden joints mm / JDR % / L/R collapse %):")
     print("| model | " + " | ".join(KINDS) + " | mean |")
     print("|---|" + "---|" * (len(KINDS) + 1))
@@ -263,6 +234,7 @@ def report(args):
               + ("ship it" if ships else f"keep the shipped model (needs <= "
                  f"{shipped['mean'] - args.margin:.2f})"), flush=True)
     if selection:
+        from transfusion_pose.plots import plot_selection
         plot_selection(selection, shipped, args.margin, os.path.join(args.exports, "selection.png"))
     return 0
 
@@ -312,7 +284,7 @@ def main(argv=None):
         if len(labels) != len(args.models):
             raise ValueError(f"--labels: {len(labels)} labels for {len(args.models)} models")
         for m in args.models:
-            if export_metadata(m) is None:
+            if read_metadata(m) is None:
                 raise ValueError(f"--models: {m} is not an exported model")
         for model, label in zip(args.models, labels):
             score(model, label, "selection", "defaults", args)

@@ -229,6 +229,18 @@ def export_torchscript(model, config, path, gpe_frame="world", provenance=None, 
     return metadata
 
 
+def read_metadata(path):
+    """The metadata.json of an exported archive, read from the zip without loading the graph; None
+    while the file is missing or not a complete archive (e.g. still being copied)."""
+    import zipfile
+    try:
+        with zipfile.ZipFile(path) as z:
+            name = next(n for n in z.namelist() if n.endswith(f"/extra/{METADATA_FILE}"))
+            return json.loads(z.read(name))
+    except (OSError, zipfile.BadZipFile, StopIteration, ValueError):
+        return None
+
+
 def load_exported(path):
     """-> (torch.jit.ScriptModule, metadata dict) of an archive written by export_torchscript."""
     if not os.path.isfile(path):

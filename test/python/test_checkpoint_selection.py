@@ -8,7 +8,7 @@ import shutil
 import pytest
 
 from transfusion_pose import checkpoint_selection as cs
-from transfusion_pose.export import export_torchscript
+from transfusion_pose.export import export_torchscript, read_metadata
 from transfusion_pose.model import TransFusion, TransFusionConfig, randomize_weights
 
 CFG = TransFusionConfig(image_size=64)
@@ -119,11 +119,11 @@ def test_watch_scores_each_export_once(tmp_path, capsys):
 def test_a_partial_archive_is_not_an_export(tmp_path):
     path = tmp_path / "m.pt"
     export(path, 500)
-    assert cs.export_metadata(str(path))["provenance"]["step"] == 500
+    assert read_metadata(str(path))["provenance"]["step"] == 500
     data = path.read_bytes()
     (tmp_path / "half.pt").write_bytes(data[: len(data) // 2])  # a file still being written
-    assert cs.export_metadata(str(tmp_path / "half.pt")) is None
-    assert cs.export_metadata(str(tmp_path / "missing.pt")) is None
+    assert read_metadata(str(tmp_path / "half.pt")) is None
+    assert read_metadata(str(tmp_path / "missing.pt")) is None
 
 
 def test_bad_arguments_name_the_option(tmp_path):
