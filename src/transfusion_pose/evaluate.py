@@ -347,8 +347,13 @@ def benchmark_speed(binary, model, threads=2, precision="fp32"):
 
 
 def model_image_size(model_path):
-    from transfusion_pose.export import load_exported
-    _, meta = load_exported(model_path)
+    """-> (input size, metadata) of an exported model, read from the archive's metadata alone (the
+    C++ pipeline loads the graph; loading it here too would cost a second read per benchmark)."""
+    from transfusion_pose.export import FORMAT_VERSION, read_metadata
+    meta = read_metadata(model_path)
+    if meta is None or meta.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"--models: {model_path} is not an archive written by export_torchscript "
+                         f"(format_version {FORMAT_VERSION})")
     return int(meta["image_size"]), meta
 
 
@@ -511,8 +516,9 @@ def main(argv=None):
     results = {}
     benches = dataset_parts(args, protocol)
     jobs = [(b, l, m) for b in benches for l, m in zip(labels, args.models)]
+    model_meta = {m: model_image_size(m) for m in args.models}
     for bench, label, model in tqdm(jobs, desc="evaluate"):
-        size, meta = model_image_size(model)
+        size, meta = model_meta[model]
         preds, gts, summaries, wall = [], [], [], 0.0
         for k, part in enumerate(benches[bench]):
             out_json = os.path.join(args.out, f"{bench}__{label}__part{k}.json")

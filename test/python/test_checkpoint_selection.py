@@ -8,6 +8,7 @@ import shutil
 import pytest
 
 from transfusion_pose import checkpoint_selection as cs
+from transfusion_pose.evaluate import model_image_size
 from transfusion_pose.export import export_torchscript, read_metadata
 from transfusion_pose.model import TransFusion, TransFusionConfig, randomize_weights
 
@@ -124,6 +125,10 @@ def test_a_partial_archive_is_not_an_export(tmp_path):
     (tmp_path / "half.pt").write_bytes(data[: len(data) // 2])  # a file still being written
     assert read_metadata(str(tmp_path / "half.pt")) is None
     assert read_metadata(str(tmp_path / "missing.pt")) is None
+    # evaluate.py reads the input size from the metadata alone, and names a file that has none.
+    assert model_image_size(str(path))[0] == CFG.image_size
+    with pytest.raises(ValueError, match="half.pt is not an archive"):
+        model_image_size(str(tmp_path / "half.pt"))
 
 
 def test_bad_arguments_name_the_option(tmp_path):
