@@ -117,6 +117,9 @@ def build_parser():
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    if not os.path.isfile(os.path.join(args.dataset, "gt.json")):
+        raise SystemExit(f"evaluate_sequence.py: --dataset {args.dataset} is not a sequence folder "
+                         "(no gt.json; make one with make_dataset.py --motion)")
     os.makedirs(args.out, exist_ok=True)
     pipeline = find_binary(args.pipeline, PIPELINE_CANDIDATES, "offline_pipeline")
     ids, absent, gt = frame_ids(args.dataset)

@@ -42,3 +42,8 @@ def test_compare_uses_the_frames_both_runs_triangulated():
     c = se.compare(ref, live)
     assert c["common_frames"] == 1 and c["ratio"] == pytest.approx(1.5)
     assert np.isnan(se.compare(ref, {"errors_mm": {}})["ratio"])
+
+
+def test_a_folder_without_ground_truth_is_named(tmp_path):
+    with pytest.raises(SystemExit, match="--dataset .* is not a sequence folder"):
+        se.main(["--dataset", str(tmp_path / "nothing"), "--out", str(tmp_path / "out")])
