@@ -349,11 +349,8 @@ def benchmark_speed(binary, model, threads=2, precision="fp32"):
 def model_image_size(model_path):
     """-> (input size, metadata) of an exported model, read from the archive's metadata alone (the
     C++ pipeline loads the graph; loading it here too would cost a second read per benchmark)."""
-    from transfusion_pose.export import FORMAT_VERSION, read_metadata
-    meta = read_metadata(model_path)
-    if meta is None or meta.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"--models: {model_path} is not an archive written by export_torchscript "
-                         f"(format_version {FORMAT_VERSION})")
+    from transfusion_pose.export import checked_metadata, read_metadata
+    meta = checked_metadata(model_path, read_metadata(model_path))
     return int(meta["image_size"]), meta
 
 

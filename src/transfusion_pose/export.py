@@ -252,11 +252,18 @@ def load_exported(path):
         raise ValueError(f"path: {path} is not a TorchScript archive ({str(exc).splitlines()[0]})")
     if not extra[METADATA_FILE]:
         raise ValueError(f"path: {path} has no {METADATA_FILE} (not written by export_torchscript)")
-    metadata = json.loads(extra[METADATA_FILE])
+    return module.eval(), checked_metadata(path, json.loads(extra[METADATA_FILE]))
+
+
+def checked_metadata(path, metadata):
+    """metadata (of the archive at path; None: unreadable) if it is this format's, else a
+    ValueError naming the file."""
+    if metadata is None:
+        raise ValueError(f"path: {path} is not an archive written by export_torchscript")
     if metadata.get("format_version") != FORMAT_VERSION:
         raise ValueError(f"path: {path} has format_version {metadata.get('format_version')}, "
                          f"expected {FORMAT_VERSION}")
-    return module.eval(), metadata
+    return metadata
 
 
 def load_eager_from_export(path, with_metadata=False):
