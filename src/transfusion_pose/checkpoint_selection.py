@@ -8,6 +8,8 @@ about 25 MB to the git history.
 
   watch   score --shipped once, then copy each export of --run (its model_latest.pt at a
           multiple of --every steps) to --exports/TAG_STEP.pt, score it, add it to the ledger;
+          an export overwritten before the watch copied it is made again from the run's
+          checkpoint of its step;
           --test-every N also scores the test split (defaults and the official decoding) at
           multiples of N, for the card
   score   the same for given models (weight averages, the shipped file)
@@ -186,6 +188,50 @@ def snapshot_export(run, exports, tag, every, seen):
     return path, step
 
 
+def validation_at(run, step):
+    """The run's validation of `step` (its val.csv row) as an export's metrics, or {}."""
+    path = os.path.join(run, "val.csv")
+    if not os.path.isfile(path):
+        return {}
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            if r.get("step") and int(r["step"]) == step:
+                return {k: float(v) for k, v in r.items() if k not in ("step", "time_s") and v}
+    return {}
+
+
+def recover_missed(run, exports, tag, every, seen, below):
+    """The exports after this watch's newest one and under step `below` that it never saw
+    (model_latest.pt overwritten first: by a stop, or while a scoring outlasted --every steps),
+    exported again from the run's checkpoints of those steps while it keeps them (3 of them);
+    a step without its checkpoint is named on stdout. -> [(path, step)]"""
+    from transfusion_pose.checkpoints import export_checkpoint
+    got = []
+    for step in range(max(seen) + every, below, every) if seen else ():
+        seen.add(step)
+        path = os.path.join(exports, f"{tag}_{step}.pt")
+        ck = os.path.join(run, "checkpoints", f"step_{step:07d}.pt")
+        try:
+            if not os.path.isfile(path):
+                export_checkpoint(ck, path, validation_at(run, step))
+        except (OSError, ValueError, RuntimeError) as e:  # mostly: rotated away meanwhile
+            print(f"watch: the export of step {step} was overwritten before it was copied and "
+                  f"cannot be made again from {ck} ({e}); not scored", flush=True)
+            continue
+        print(f"watch: the export of step {step} was overwritten before it was copied; "
+              f"exported again from {ck}", flush=True)
+        got.append((path, step))
+    return got
+
+
+def new_exports(run, exports, tag, every, seen):
+    """The exports to score now, oldest first -> [(path, step)]."""
+    _, latest = model_kind_and_step(read_metadata(os.path.join(run, "model_latest.pt")))
+    got = recover_missed(run, exports, tag, every, seen, latest) if latest else []
+    snapshot = snapshot_export(run, exports, tag, every, seen)
+    return got + ([snapshot] if snapshot else [])
+
+
 def watch(args, evaluate_fn=evaluate_model, polls=None):
     """Score each new export of --run as it comes; `polls` bounds the loop (tests)."""
     seen, n = set(), 0
@@ -193,14 +239,14 @@ def watch(args, evaluate_fn=evaluate_model, polls=None):
         score(args.shipped, "shipped", "selection", "defaults", args, evaluate_fn)
     while polls is None or n < polls:
         n += 1
-        got = snapshot_export(args.run, args.exports, args.tag, args.every, seen)
-        if got:
-            path, step = got
+        got = new_exports(args.run, args.exports, args.tag, args.every, seen)
+        for path, step in got:
             label = f"{args.tag}_{step}"
             score(path, label, "selection", "defaults", args, evaluate_fn)
             if args.test_every and step % args.test_every == 0:
                 for decoding in DECODINGS:
                     score(path, label, "test", decoding, args, evaluate_fn)
+        if got:
             report(args)
         elif polls is None or n < polls:
             time.sleep(args.poll)

@@ -6,6 +6,7 @@ A checkpoint (runs/<variant>/checkpoints/step_*.pt) is a dict step, model, optim
 scheduler, best, config, args, torch_rng and, with --ema, ema: the long run resumes from such
 files, so its keys are kept as they are.
 """
+import argparse
 import glob
 import os
 import re
@@ -104,6 +105,17 @@ def export_model(model, args, path, step, metrics):
     tmp = path + ".tmp.pt"
     export_torchscript(model, model.config, tmp, gpe_frame=args.gpe_frame, provenance=provenance)
     os.replace(tmp, path)
+
+
+def export_checkpoint(ck_path, path, metrics=None):
+    """The export the run made at a checkpoint's step (its EMA weights where it kept them, as the
+    run exports), for an export overwritten before anyone copied it. -> the step."""
+    from transfusion_pose.model import TransFusion, TransFusionConfig
+    ck = load_checkpoint(ck_path)
+    model = TransFusion(TransFusionConfig.from_dict(ck["config"]))
+    model.load_state_dict(ck["ema"] if "ema" in ck else ck["model"])
+    export_model(model.eval(), argparse.Namespace(**ck["args"]), path, ck["step"], metrics or {})
+    return ck["step"]
 
 
 

@@ -6,6 +6,7 @@ import os
 import shutil
 
 import pytest
+import torch
 
 from transfusion_pose import checkpoint_selection as cs
 from transfusion_pose.evaluate import model_image_size
@@ -115,6 +116,42 @@ def test_watch_scores_each_export_once(tmp_path, capsys):
     assert cs.score(str(tmp_path / "again.pt"), "again", "selection", "defaults", args,
                     fake_evaluate)["label"] == "t_500"
     assert len(calls) == 5
+
+
+def test_watch_exports_a_missed_step_again_from_its_checkpoint(tmp_path, capsys):
+    run, exports = tmp_path / "run", tmp_path / "exports"
+    (run / "checkpoints").mkdir(parents=True)
+    exports.mkdir()
+    (run / "val.csv").write_text("step,time_s,val_pck\n500,1.0,0.5\n1000,2.0,0.75\n")
+    model = randomize_weights(TransFusion(CFG), 4)
+    args_of_run = {"variant": "fusion_gpe_pair", "gpe_frame": "pair", "dataset": "synth"}
+    ema = randomize_weights(TransFusion(CFG), 5).state_dict()
+    torch.save({"step": 1000, "model": model.state_dict(), "ema": ema, "config": CFG.to_dict(),
+                "args": args_of_run}, run / "checkpoints" / "step_0001000.pt")
+    export(run / "model_latest.pt", 500)
+    calls = []
+
+    def fake_evaluate(model, label, split, decoding, out, args):
+        calls.append(label)
+        if label == "t_500":  # while step 500 is scored, the run passes steps 1000 and 1500
+            export(run / "model_latest.pt", 1517, seed=2)  # and stops: 1000's export is gone
+        return results_for(label, {b: 60.0 for b in cs.KINDS})
+
+    args = cs.build_parser().parse_args(
+        ["--exports", str(exports), "--shipped", str(tmp_path / "none.pt"), "--eval-dir",
+         str(tmp_path / "eval"), "watch", "--test-every", "0", "--run",
+         str(run), "--tag", "t", "--poll", "0"])
+    cs.watch(args, fake_evaluate, polls=3)
+    assert calls == ["t_500", "t_1000"]  # 1500 has no checkpoint left: named, not scored
+    out = capsys.readouterr().out
+    assert "export of step 1000 was overwritten before it was copied; exported again" in out
+    assert "export of step 1500 was overwritten" in out and "step_0001500.pt" in out
+    meta = read_metadata(str(exports / "t_1000.pt"))
+    assert meta["provenance"]["step"] == 1000 and meta["provenance"]["val_pck"] == 0.75
+    # the EMA weights, as the run exports them
+    again = torch.jit.load(str(exports / "t_1000.pt")).state_dict()
+    assert torch.allclose(again["model.conv1.weight"], ema["conv1.weight"])
+    assert not torch.allclose(again["model.conv1.weight"], model.state_dict()["conv1.weight"])
 
 
 def test_a_partial_archive_is_not_an_export(tmp_path):
