@@ -25,6 +25,7 @@ import datetime
 import fcntl
 import hashlib
 import json
+import math
 import os
 import shutil
 import sys
@@ -169,17 +170,20 @@ def score(model, label, split, decoding, args, evaluate_fn=evaluate_model):
     return row
 
 
-def snapshot_export(run, exports, tag, every, seen):
-    """Copy the run's model_latest.pt to exports/TAG_STEP.pt when it is a new export at a
-    multiple of `every` steps (a stop's export in between is left alone) -> (path, step) or None."""
-    latest = os.path.join(run, "model_latest.pt")
-    _, step = model_kind_and_step(read_metadata(latest))
+def export_path(exports, tag, step):
+    return os.path.join(exports, f"{tag}_{step}.pt")
+
+
+def snapshot_export(run, exports, tag, every, seen, step):
+    """Copy the run's model_latest.pt (of `step`, read from its metadata) to exports/TAG_STEP.pt
+    when it is a new export at a multiple of `every` steps (a stop's export in between is left
+    alone) -> (path, step) or None."""
     if step is None or step % every or step in seen:
         return None
     seen.add(step)
-    path = os.path.join(exports, f"{tag}_{step}.pt")
+    path = export_path(exports, tag, step)
     if not os.path.isfile(path):
-        shutil.copyfile(latest, path + ".tmp")
+        shutil.copyfile(os.path.join(run, "model_latest.pt"), path + ".tmp")
         if (read_metadata(path + ".tmp") or {}).get("provenance", {}).get("step") != step:
             os.remove(path + ".tmp")  # replaced while copying: the next poll takes the new one
             seen.discard(step)
@@ -190,14 +194,13 @@ def snapshot_export(run, exports, tag, every, seen):
 
 def validation_at(run, step):
     """The run's validation of `step` (its val.csv row) as an export's metrics, or {}."""
-    path = os.path.join(run, "val.csv")
-    if not os.path.isfile(path):
+    from transfusion_pose.plots import read_csv
+    val = read_csv(os.path.join(run, "val.csv"))
+    hits = [i for i, s in enumerate(val.get("step", ())) if s == step]
+    if not hits:
         return {}
-    with open(path, newline="") as f:
-        for r in csv.DictReader(f):
-            if r.get("step") and int(r["step"]) == step:
-                return {k: float(v) for k, v in r.items() if k not in ("step", "time_s") and v}
-    return {}
+    return {k: float(v[hits[0]]) for k, v in val.items()
+            if k not in ("step", "time_s") and not math.isnan(v[hits[0]])}
 
 
 def recover_missed(run, exports, tag, every, seen, below):
@@ -205,12 +208,12 @@ def recover_missed(run, exports, tag, every, seen, below):
     (model_latest.pt overwritten first: by a stop, or while a scoring outlasted --every steps),
     exported again from the run's checkpoints of those steps while it keeps them (3 of them);
     a step without its checkpoint is named on stdout. -> [(path, step)]"""
-    from transfusion_pose.checkpoints import export_checkpoint
+    from transfusion_pose.checkpoints import checkpoint_path, export_checkpoint
     got = []
     for step in range(max(seen) + every, below, every) if seen else ():
         seen.add(step)
-        path = os.path.join(exports, f"{tag}_{step}.pt")
-        ck = os.path.join(run, "checkpoints", f"step_{step:07d}.pt")
+        path = export_path(exports, tag, step)
+        ck = checkpoint_path(os.path.join(run, "checkpoints"), step)
         try:
             if not os.path.isfile(path):
                 export_checkpoint(ck, path, validation_at(run, step))
@@ -228,7 +231,7 @@ def new_exports(run, exports, tag, every, seen):
     """The exports to score now, oldest first -> [(path, step)]."""
     _, latest = model_kind_and_step(read_metadata(os.path.join(run, "model_latest.pt")))
     got = recover_missed(run, exports, tag, every, seen, latest) if latest else []
-    snapshot = snapshot_export(run, exports, tag, every, seen)
+    snapshot = snapshot_export(run, exports, tag, every, seen, latest)
     return got + ([snapshot] if snapshot else [])
 
 

@@ -19,6 +19,10 @@ def checkpoint_paths(ckpt_dir):
     return sorted(glob.glob(os.path.join(ckpt_dir, "step_*.pt")), key=step_of)
 
 
+def checkpoint_path(ckpt_dir, step):
+    return os.path.join(ckpt_dir, f"step_{step:07d}.pt")
+
+
 def atomic_save(obj, path):
     tmp = path + ".tmp"
     torch.save(obj, tmp)

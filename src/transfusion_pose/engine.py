@@ -292,7 +292,7 @@ def fit(args, model, optimizer, scheduler, step, best, ema, loader, val):
     exported_step = None
 
     def checkpoint():
-        checkpoints.save_checkpoint(os.path.join(ckpt_dir, f"step_{step:07d}.pt"), model,
+        checkpoints.save_checkpoint(checkpoints.checkpoint_path(ckpt_dir, step), model,
                                     optimizer, scheduler, step, best, args, ema=ema)
 
     def export_latest():
