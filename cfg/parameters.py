@@ -97,6 +97,7 @@ NODELETS = {
         _p("min_confidence", _TRIANG, "TriangulationOptions", tunable=True),
         _p("max_reprojection_error", _TRIANG, "TriangulationOptions", tunable=True),
         _p("left_right_check", _TRIANG, "TriangulationOptions", tunable=True),
+        _p("max_bone_ratio", _TRIANG, "TriangulationOptions", tunable=True),
         _p("intrinsics", _TRI, "TriangulationParameters"),
         _p("use_tf", _TRI, "TriangulationParameters"),
         _p("publish_tf", _TRI, "TriangulationParameters"),

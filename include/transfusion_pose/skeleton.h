@@ -19,6 +19,10 @@ const std::array<std::string, kNumJoints>& jointNames();
 const std::array<int, kNumJoints>& unionToH36m();
 // (parent, child) joint index pairs from the official body.py children lists.
 const std::vector<std::pair<int, int>>& limbs();
+// Bone length (m) of each limb, parallel to limbs(), for a 1.75 m adult: rounded means of the
+// H36M S9 and synthetic benchmark bodies. The triangulation uses them to tell a joint that is off
+// by a limb from one that is off by metres.
+const std::vector<double>& nominalLimbLengths();
 // Index of a joint name, -1 when unknown.
 int jointIndex(const std::string& name);
 

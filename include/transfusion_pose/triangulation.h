@@ -1,6 +1,6 @@
 // Multi-view triangulation of the 2D joints: undistort, then DLT (Eigen SVD), with the official
-// confidence-threshold view rule or confidence weighting, and outlier-view rejection by
-// reprojection error.
+// confidence-threshold view rule or confidence weighting, outlier-view rejection by reprojection
+// error, and a bone-length check that re-selects the views of a joint left metres from its parent.
 #pragma once
 
 #include <Eigen/Core>
@@ -29,6 +29,11 @@ struct TriangulationOptions {
   int min_views = 2;
   // Check each view's left/right labels against the other views first (left_right.h).
   bool left_right_check = true;
+  // A joint further from its parent than this times the limb's nominal length (skeleton.h) is
+  // solved again from the subset of its views that gives a plausible bone (triangulateJointNear).
+  // Two wrong views always meet somewhere: reprojection error cannot reject them, bone length
+  // can. <= 0 disables the check.
+  double max_bone_ratio = 1.5;
 };
 
 // "weighted" / "official", as the ~view_rule parameter names them. parseViewRule
@@ -53,6 +58,8 @@ struct TriangulatedJoint {
 struct Skeleton3DEstimate {
   std::vector<TriangulatedJoint> joints;  // kNumJoints
   int left_right_exchanges = 0;           // (view, pair) labels the left/right check exchanged
+  int bone_corrections = 0;   // joints the bone-length check solved again from other views
+  int implausible_bones = 0;  // joints it left too far from their parent: no view subset fits
   Eigen::Vector3d root = Eigen::Vector3d::Zero();
   bool valid = false;  // root joint valid
 };
@@ -72,8 +79,19 @@ TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& camera
                                    const std::vector<Joint2D>& observations,
                                    const TriangulationOptions& options);
 
-// All joints. Throws std::invalid_argument for fewer than 2 views, null cameras or wrong joint
-// counts.
+// A joint whose bone to its triangulated parent is longer than max_length, solved again: every
+// pair of its qualifying views seeds a solution that takes in the other views reprojecting within
+// max_reprojection_error (20 px when that is off); among the solutions with a bone of at most
+// max_length, the one with the most views wins, then the least mean reprojection error. Returns
+// false and leaves `joint` unchanged when no pair gives a plausible bone.
+bool triangulateJointNear(const std::vector<const CameraModel*>& cameras,
+                          const std::vector<Joint2D>& observations,
+                          const TriangulationOptions& options, const Eigen::Vector3d& parent,
+                          double max_length, TriangulatedJoint& joint);
+
+// All joints, then the bone-length check from the root outwards (a joint is checked against its
+// parent only when the parent passed). Throws std::invalid_argument for fewer than 2 views, null
+// cameras or wrong joint counts.
 Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& views,
                                        const TriangulationOptions& options);
 

@@ -29,6 +29,15 @@ const std::vector<std::pair<int, int>>& limbs() {
   return edges;
 }
 
+const std::vector<double>& nominalLimbLengths() {
+  // (0,1) (0,4) hips, (0,7) spine, (1,2) (2,3) (4,5) (5,6) thighs and shins, (7,8) chest,
+  // (8,9) neck, (8,11) (8,14) shoulders, (9,10) head, (11,12) ... (15,16) upper arms, forearms.
+  static const std::vector<double> lengths = {0.135, 0.135, 0.235, 0.450, 0.460, 0.450,
+                                              0.460, 0.265, 0.180, 0.165, 0.165, 0.125,
+                                              0.285, 0.255, 0.285, 0.255};
+  return lengths;
+}
+
 int jointIndex(const std::string& name) {
   const auto& names = jointNames();
   for (int i = 0; i < kNumJoints; ++i)

@@ -15,6 +15,8 @@ namespace {
 constexpr double kInfinity = std::numeric_limits<double>::infinity();
 // The official loop gives up once the threshold falls below this (triangulate.py).
 constexpr double kOfficialFloor = -1.0;
+// Inlier radius of the bone-length re-selection when max_reprojection_error is off (px).
+constexpr double kDefaultInlierError = 20.0;
 
 void validateOptions(const TriangulationOptions& o) {
   if (!std::isfinite(o.official_threshold))
@@ -28,6 +30,8 @@ void validateOptions(const TriangulationOptions& o) {
   if (o.min_views < 2)
     throw std::invalid_argument("TriangulationOptions: min_views must be at least 2, got " +
                                 std::to_string(o.min_views));
+  if (std::isnan(o.max_bone_ratio))
+    throw std::invalid_argument("TriangulationOptions: max_bone_ratio must not be NaN");
 }
 
 bool usable(const Joint2D& j) {
@@ -99,56 +103,101 @@ Eigen::Vector3d triangulateDlt(const std::vector<Eigen::Matrix<double, 3, 4>>& p
   return X.head<3>() / X(3);  // non-finite for a point at infinity; callers check
 }
 
-TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& cameras,
-                                   const std::vector<Joint2D>& observations,
-                                   const TriangulationOptions& options) {
-  validateOptions(options);
-  if (cameras.size() != observations.size())
-    throw std::invalid_argument("triangulateJoint: " + std::to_string(cameras.size()) +
-                                " cameras but " + std::to_string(observations.size()) +
-                                " observations");
-  for (size_t i = 0; i < cameras.size(); ++i)
-    if (!cameras[i])
-      throw std::invalid_argument("triangulateJoint: camera " + std::to_string(i) + " is null");
+namespace {
 
-  TriangulatedJoint result;
-  std::vector<int> used;
-  if (options.rule == TriangulationOptions::ViewRule::kOfficial) {
-    used = officialViews(observations, options);
-  } else {
-    for (int i = 0; i < static_cast<int>(observations.size()); ++i)
-      if (jointQualifies(observations[i], options)) used.push_back(i);
+// One joint's observations: the (weighted) DLT over a subset of the views and its per-view
+// distorted-pixel reprojection errors.
+class JointViews {
+ public:
+  JointViews(const std::vector<const CameraModel*>& cameras,
+             const std::vector<Joint2D>& observations, const TriangulationOptions& options)
+      : cameras_(cameras), observations_(observations), options_(options) {
+    validateOptions(options);
+    if (cameras.size() != observations.size())
+      throw std::invalid_argument("triangulateJoint: " + std::to_string(cameras.size()) +
+                                  " cameras but " + std::to_string(observations.size()) +
+                                  " observations");
+    for (size_t i = 0; i < cameras.size(); ++i)
+      if (!cameras[i])
+        throw std::invalid_argument("triangulateJoint: camera " + std::to_string(i) + " is null");
   }
-  const bool weighted = options.rule == TriangulationOptions::ViewRule::kWeighted;
-  result.views = used;
-  result.num_views = static_cast<int>(used.size());
-  if (result.num_views < options.min_views) return result;
 
-  const auto solve = [&](const std::vector<int>& views) {
+  // The views the rule lets vote.
+  std::vector<int> candidates() const {
+    if (options_.rule == TriangulationOptions::ViewRule::kOfficial)
+      return officialViews(observations_, options_);
+    std::vector<int> used;
+    for (int i = 0; i < static_cast<int>(observations_.size()); ++i)
+      if (jointQualifies(observations_[i], options_)) used.push_back(i);
+    return used;
+  }
+
+  Eigen::Vector3d solve(const std::vector<int>& views) const {
+    const bool weighted = options_.rule == TriangulationOptions::ViewRule::kWeighted;
     std::vector<Eigen::Matrix<double, 3, 4>> P;
     std::vector<Eigen::Vector2d> pixels;
     std::vector<double> weights;
     for (int v : views) {
-      const Joint2D& o = observations[v];
-      P.push_back(cameras[v]->projectionMatrix());
-      pixels.push_back(cameras[v]->undistortPixel(Eigen::Vector2d(o.x, o.y)));
+      const Joint2D& o = observations_[v];
+      P.push_back(cameras_[v]->projectionMatrix());
+      pixels.push_back(cameras_[v]->undistortPixel(Eigen::Vector2d(o.x, o.y)));
       weights.push_back(weighted ? static_cast<double>(o.confidence) : 1.0);
     }
     return triangulateDlt(P, pixels, weights);
-  };
-  // Distorted-pixel reprojection error; infinite behind the camera (project gives NaN there).
-  const auto errors = [&](const Eigen::Vector3d& X, const std::vector<int>& views) {
-    std::vector<double> e;
-    for (int v : views) {
-      const double d =
-          (cameras[v]->project(X) - Eigen::Vector2d(observations[v].x, observations[v].y)).norm();
-      e.push_back(std::isfinite(d) ? d : kInfinity);
-    }
-    return e;
-  };
+  }
 
-  Eigen::Vector3d X = solve(used);
-  std::vector<double> err = errors(X, used);
+  // Infinite behind the camera (project gives NaN there).
+  double error(const Eigen::Vector3d& X, int v) const {
+    const double d =
+        (cameras_[v]->project(X) - Eigen::Vector2d(observations_[v].x, observations_[v].y)).norm();
+    return std::isfinite(d) ? d : kInfinity;
+  }
+
+  std::vector<double> errors(const Eigen::Vector3d& X, const std::vector<int>& views) const {
+    std::vector<double> e;
+    for (int v : views) e.push_back(error(X, v));
+    return e;
+  }
+
+  TriangulatedJoint result(const Eigen::Vector3d& X, const std::vector<int>& used,
+                           const std::vector<double>& err) const {
+    TriangulatedJoint r;
+    r.position = X;
+    r.views = used;
+    r.num_views = static_cast<int>(used.size());
+    double error_sum = 0.0, confidence_sum = 0.0;
+    for (size_t i = 0; i < used.size(); ++i) {
+      error_sum += err[i];
+      confidence_sum += observations_[used[i]].confidence;
+    }
+    r.reprojection_error = error_sum / used.size();
+    r.confidence = static_cast<float>(confidence_sum / used.size());
+    // A point behind a camera that "sees" it (infinite error) or at infinity is no joint.
+    r.valid = X.allFinite() && std::isfinite(r.reprojection_error);
+    return r;
+  }
+
+ private:
+  const std::vector<const CameraModel*>& cameras_;
+  const std::vector<Joint2D>& observations_;
+  const TriangulationOptions& options_;
+};
+
+}  // namespace
+
+TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& cameras,
+                                   const std::vector<Joint2D>& observations,
+                                   const TriangulationOptions& options) {
+  const JointViews joint(cameras, observations, options);
+  std::vector<int> used = joint.candidates();
+  if (static_cast<int>(used.size()) < options.min_views) {
+    TriangulatedJoint result;
+    result.views = used;
+    result.num_views = static_cast<int>(used.size());
+    return result;
+  }
+  Eigen::Vector3d X = joint.solve(used);
+  std::vector<double> err = joint.errors(X, used);
   if (options.max_reprojection_error > 0) {
     while (static_cast<int>(used.size()) > options.min_views) {
       size_t worst = 0;
@@ -156,24 +205,51 @@ TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& camera
         if (err[i] > err[worst]) worst = i;
       if (!(err[worst] > options.max_reprojection_error)) break;
       used.erase(used.begin() + static_cast<std::ptrdiff_t>(worst));
-      X = solve(used);
-      err = errors(X, used);
+      X = joint.solve(used);
+      err = joint.errors(X, used);
     }
   }
+  return joint.result(X, used, err);
+}
 
-  result.position = X;
-  result.views = used;
-  result.num_views = static_cast<int>(used.size());
-  double error_sum = 0.0, confidence_sum = 0.0;
-  for (size_t i = 0; i < used.size(); ++i) {
-    error_sum += err[i];
-    confidence_sum += observations[used[i]].confidence;
-  }
-  result.reprojection_error = error_sum / used.size();
-  result.confidence = static_cast<float>(confidence_sum / used.size());
-  // A point behind a camera that "sees" it (infinite error) or at infinity is no joint.
-  result.valid = X.allFinite() && std::isfinite(result.reprojection_error);
-  return result;
+bool triangulateJointNear(const std::vector<const CameraModel*>& cameras,
+                          const std::vector<Joint2D>& observations,
+                          const TriangulationOptions& options, const Eigen::Vector3d& parent,
+                          double max_length, TriangulatedJoint& out) {
+  const JointViews joint(cameras, observations, options);
+  const std::vector<int> candidates = joint.candidates();
+  const double inlier =
+      options.max_reprojection_error > 0 ? options.max_reprojection_error : kDefaultInlierError;
+  const auto plausible = [&](const TriangulatedJoint& r) {
+    return r.valid && (r.position - parent).norm() <= max_length;
+  };
+  const auto better = [](const TriangulatedJoint& a, const TriangulatedJoint& b) {
+    return a.num_views != b.num_views ? a.num_views > b.num_views
+                                      : a.reprojection_error < b.reprojection_error;
+  };
+  bool found = false;
+  TriangulatedJoint best;
+  const int n = static_cast<int>(candidates.size());
+  for (int a = 0; a < n; ++a)
+    for (int b = a + 1; b < n; ++b) {
+      const std::vector<int> seed = {candidates[a], candidates[b]};
+      const Eigen::Vector3d X = joint.solve(seed);
+      TriangulatedJoint r = joint.result(X, seed, joint.errors(X, seed));
+      if (!plausible(r)) continue;
+      std::vector<int> grown;
+      for (int v : candidates)
+        if (v == seed[0] || v == seed[1] || joint.error(X, v) <= inlier) grown.push_back(v);
+      if (grown.size() > seed.size()) {
+        const Eigen::Vector3d Y = joint.solve(grown);
+        const TriangulatedJoint g = joint.result(Y, grown, joint.errors(Y, grown));
+        if (plausible(g)) r = g;  // else the pair alone stands
+      }
+      if (r.num_views < options.min_views) continue;
+      if (!found || better(r, best)) best = r;
+      found = true;
+    }
+  if (found) out = best;
+  return found;
 }
 
 Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& given_views,
@@ -204,6 +280,31 @@ Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& given_views,
   for (int j = 0; j < kNumJoints; ++j) {
     for (size_t v = 0; v < views.size(); ++v) observations[v] = views[v].joints[j];
     estimate.joints[j] = triangulateJoint(cameras, observations, options);
+  }
+  if (options.max_bone_ratio > 0) {
+    // limbs() lists each parent before its children, so a parent is final when its child is
+    // checked; a child is measured only against a parent that passed.
+    std::vector<bool> trusted(kNumJoints, true);
+    const auto& limb = limbs();
+    for (size_t i = 0; i < limb.size(); ++i) {
+      const int parent = limb[i].first, child = limb[i].second;
+      TriangulatedJoint& joint = estimate.joints[child];
+      if (!joint.valid) continue;
+      if (!trusted[parent] || !estimate.joints[parent].valid) {
+        trusted[child] = false;  // unchecked
+        continue;
+      }
+      const Eigen::Vector3d& from = estimate.joints[parent].position;
+      const double max_length = options.max_bone_ratio * nominalLimbLengths()[i];
+      if ((joint.position - from).norm() <= max_length) continue;
+      for (size_t v = 0; v < views.size(); ++v) observations[v] = views[v].joints[child];
+      if (triangulateJointNear(cameras, observations, options, from, max_length, joint)) {
+        ++estimate.bone_corrections;
+      } else {
+        ++estimate.implausible_bones;
+        trusted[child] = false;
+      }
+    }
   }
   estimate.root = estimate.joints[0].position;
   estimate.valid = estimate.joints[0].valid;

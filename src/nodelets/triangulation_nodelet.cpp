@@ -85,6 +85,7 @@ class TriangulationNodelet : public nodelet::Nodelet {
   bool delete_all_ = true;  // DELETEALL leads the next MarkerArray (start, reset)
   uint64_t published_complete_ = 0, published_partial_ = 0, dropped_few_views_ = 0, resets_ = 0;
   uint64_t valid_skeletons_ = 0, predicted_joints_ = 0, filter_resets_ = 0, label_exchanges_ = 0;
+  uint64_t bone_corrections_ = 0, implausible_bones_ = 0;
   RunningStats latency_ms_, views_used_;
   HealthWindow<2> health_{10.0};  // keypoints received, skeletons published
 };
@@ -265,6 +266,8 @@ void TriangulationNodelet::publish(const Grouper::Instant& instant) {
   }
   const Skeleton3DEstimate estimate = triangulateViews(views, params_.triangulation);
   label_exchanges_ += static_cast<uint64_t>(estimate.left_right_exchanges);
+  bone_corrections_ += static_cast<uint64_t>(estimate.bone_corrections);
+  implausible_bones_ += static_cast<uint64_t>(estimate.implausible_bones);
   const FilteredSkeleton filtered = filter_->update(stamp.toSec(), estimate);
   if (filtered.reset) ++filter_resets_;
   std_msgs::Header header;
@@ -332,6 +335,8 @@ void TriangulationNodelet::diagnose(diagnostic_updater::DiagnosticStatusWrapper&
   status.add("stamps dropped (too few views)", dropped_few_views_ + g.dropped_few_views);
   status.add("late keypoints", g.late);
   status.add("left/right labels exchanged", label_exchanges_);
+  status.add("joints re-solved (bone too long)", bone_corrections_);
+  status.add("joints left with a bone too long", implausible_bones_);
   status.add("wait for views ms", grouper_->wait() * 1e3);
   status.add("resets (time went back)", resets_);
   status.add("callback errors", callback_errors_.load());

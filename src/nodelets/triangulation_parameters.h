@@ -7,6 +7,7 @@
 #include <ros/ros.h>
 #include <transfusion_pose/TriangulationConfig.h>
 
+#include <cmath>
 #include <string>
 #include <vector>
 
@@ -55,6 +56,7 @@ inline TriangulationParameters readTriangulationParameters(const ros::NodeHandle
   pnh.param("min_confidence", t.min_confidence, t.min_confidence);
   pnh.param("max_reprojection_error", t.max_reprojection_error, t.max_reprojection_error);
   pnh.param("left_right_check", t.left_right_check, t.left_right_check);
+  pnh.param("max_bone_ratio", t.max_bone_ratio, t.max_bone_ratio);
   std::string rule = viewRuleName(t.rule);
   pnh.param("view_rule", rule, rule);
   try {
@@ -82,6 +84,9 @@ inline TriangulationParameters readTriangulationParameters(const ros::NodeHandle
   if (!(g.max_sync_diff >= 0))
     fail("~max_sync_diff: must be >= 0, got " + std::to_string(g.max_sync_diff));
   if (t.min_views < 2) fail("~min_views: must be >= 2, got " + std::to_string(t.min_views));
+  if (!std::isfinite(t.max_bone_ratio))
+    fail("~max_bone_ratio: must be finite (<= 0 disables the check), got " +
+         std::to_string(t.max_bone_ratio));
   return p;
 }
 
@@ -92,6 +97,7 @@ inline TriangulationConfig toConfig(const TriangulationOptions& t) {
   c.min_confidence = t.min_confidence;
   c.max_reprojection_error = t.max_reprojection_error;
   c.left_right_check = t.left_right_check;
+  c.max_bone_ratio = t.max_bone_ratio;
   return c;
 }
 
@@ -107,6 +113,8 @@ inline void applyConfig(TriangulationConfig& r, const TriangulationConfig& now,
        [&](double v) { t.max_reprojection_error = v; });
   take("left_right_check", r.left_right_check, now.left_right_check, refused,
        [&](bool v) { t.left_right_check = v; });
+  take("max_bone_ratio", r.max_bone_ratio, now.max_bone_ratio, refused,
+       [&](double v) { t.max_bone_ratio = v; });
 }
 
 // ~cameras: the subset of the rig's cameras to expect (default all), each checked against the rig.

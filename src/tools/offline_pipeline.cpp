@@ -41,7 +41,8 @@ const char* kUsage =
     "usage: offline_pipeline --rig RIG.yaml --frames DIR --model M.pt --out OUT.json\n"
     "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
     "                        [--[no-]subpixel] [--[no-]left-right-check]\n"
-    "                        [--view-rule weighted|official] [--limit N]\n"
+    "                        [--view-rule weighted|official] [--max-bone-ratio R]\n"
+    "                        [--limit N]\n"
     "                        [--precision fp32|bf16|auto] [--localiser L.pt]\n"
     "                        [--localiser-every N] [--filter | --no-filter]\n"
     "                        [--filter-<option> V ...] [--rate HZ] [--unfiltered-out RAW.json]\n"
@@ -72,6 +73,9 @@ const char* kUsage =
     "  --view-rule R  triangulation view rule (default weighted)\n"
     "  --no-left-right-check  triangulate each view's left/right labels as the network gave\n"
     "                 them; by default they are checked against the other views first\n"
+    "  --max-bone-ratio R  a joint further than R x its limb's nominal length from its parent\n"
+    "                 is solved again from the views that fit (default 1.5; 0: off, the\n"
+    "                 official protocol)\n"
     "  --limit N      process at most N frames\n"
     "  --filter       temporal filter of the skeletons (core JointFilter, as the triangulation\n"
     "                 nodelet's ~filter): for sequences only, so off by default here (datasets\n"
@@ -95,6 +99,7 @@ struct Args {
   int limit = -1;
   bool subpixel = tp::PairFusionOptions().subpixel;
   bool left_right_check = tp::TriangulationOptions().left_right_check;
+  double max_bone_ratio = tp::TriangulationOptions().max_bone_ratio;
   tp::JointFilterOptions filter;
   double rate = 10.0;
   std::string unfiltered_out;
@@ -151,6 +156,8 @@ Args parseArgs(int argc, char** argv) {
       args.crop = value;
     else if (flag == "--view-rule")
       args.view_rule = value;
+    else if (flag == "--max-bone-ratio")
+      args.max_bone_ratio = kCli.parseDouble(flag, value);
     else if (flag == "--threads")
       args.threads = kCli.parseInt(flag, value);
     else if (flag == "--limit")
@@ -178,6 +185,8 @@ Args parseArgs(int argc, char** argv) {
   if (args.view_rule != "weighted" && args.view_rule != "official")
     kCli.usageError("--view-rule: expected weighted or official, got '" + args.view_rule + "'");
   if (args.threads < 1) kCli.usageError("--threads: must be >= 1");
+  if (!std::isfinite(args.max_bone_ratio))
+    kCli.usageError("--max-bone-ratio: must be finite (0 or less: off)");
   if (args.localiser_every < 0) kCli.usageError("--localiser-every: must be >= 0");
   if (!args.localiser.empty() && args.crop != "feedback")
     kCli.usageError("--localiser: only with --crop feedback");
@@ -286,6 +295,7 @@ int main(int argc, char** argv) {
     tp::PipelineOptions options;
     options.fusion.subpixel = args.subpixel;
     options.triangulation.left_right_check = args.left_right_check;
+    options.triangulation.max_bone_ratio = args.max_bone_ratio;
     options.triangulation.rule = args.view_rule == "official"
                                      ? tp::TriangulationOptions::ViewRule::kOfficial
                                      : tp::TriangulationOptions::ViewRule::kWeighted;

@@ -42,7 +42,8 @@ METRICS = (("mpjpe", "mpjpe_mm"), ("hidden", "mpjpe_hidden_joints_mm"), ("jdr", 
 FIELDS = (["label", "kind", "step", "split", "decoding", "mean"]
           + [f"{b}_{m}" for b in KINDS for m, _ in METRICS] + ["md5", "model", "scored_utc"])
 # evaluate.py flags of each decoding: the nodelets' defaults, and the official code's.
-DECODINGS = {"defaults": [], "official": ["--no-subpixel", "--no-left-right-check"]}
+DECODINGS = {"defaults": [], "official": ["--no-subpixel", "--no-left-right-check",
+                                          "--max-bone-ratio", "0"]}
 
 
 def md5_of(path):

@@ -400,6 +400,9 @@ def run_or_reuse(pipeline, part, model, out_json, args):
         key["subpixel"] = True
     if args.left_right_check:
         key["left_right_check"] = True
+    bones = max_bone_ratio(args)
+    if bones > 0:  # records of earlier runs (no bone-length check) stay reusable with it off
+        key["max_bone_ratio"] = bones
     record = reused_run(out_json, key) if args.reuse else None
     if record is not None:
         return record["summary"], record["wall_s"]
@@ -408,10 +411,30 @@ def run_or_reuse(pipeline, part, model, out_json, args):
                                     extra_args=("--view-rule", args.view_rule,
                                                 "--subpixel" if args.subpixel else "--no-subpixel",
                                                 "--left-right-check" if args.left_right_check
-                                                else "--no-left-right-check"))
+                                                else "--no-left-right-check",
+                                                "--max-bone-ratio", repr(bones)))
     with open(out_json + ".run", "w") as f:
         json.dump({"key": key, "summary": summary, "wall_s": seconds}, f)
     return summary, seconds
+
+
+def max_bone_ratio(args):
+    """The bone-length check in force: --max-bone-ratio, or offline_pipeline's default (read from
+    TriangulationOptions, where the nodelets take it from too)."""
+    if args.max_bone_ratio is not None:
+        return float(args.max_bone_ratio)
+    return float(_parameters().field_default("include/transfusion_pose/triangulation.h",
+                                             "TriangulationOptions", "max_bone_ratio"))
+
+
+def _parameters():
+    """cfg/parameters.py, the reader of the C++ option defaults (no ROS imports)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("parameters", os.path.join(REPO, "cfg",
+                                                                              "parameters.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def reused_run(out_json, run_key):
@@ -470,6 +493,11 @@ def build_parser():
     p.add_argument("--no-left-right-check", dest="left_right_check", action="store_false",
                    help="triangulate each view's left/right labels as the network gave them (by "
                         "default they are checked against the other views, as the nodelets do)")
+    p.add_argument("--max-bone-ratio", type=float, default=None, metavar="R",
+                   help="offline_pipeline --max-bone-ratio: a joint further than R x its limb's "
+                        "nominal length from its parent is solved again from the views that fit "
+                        "(default: the triangulation's own, TriangulationOptions; 0: off, as the "
+                        "official code)")
     p.add_argument("--no-subpixel", dest="subpixel", action="store_false",
                    help="the official decoding (each joint at its heatmap cell, TEST.POST_PROCESS "
                         "false); by default each peak is refined between cells, as the nodelets "
@@ -531,6 +559,7 @@ def main(argv=None):
                         "pipeline_wall_s": None if wall is None else round(wall, 2), "crop": args.crop,
                         "precision": args.precision, "view_rule": args.view_rule,
                         "subpixel": args.subpixel, "left_right_check": args.left_right_check,
+                        "max_bone_ratio": max_bone_ratio(args),
                         "gpe_frame": meta.get("gpe_frame"), "fusion": meta.get("fusion"),
                         "provenance": meta.get("provenance")})
         results.setdefault(bench, {})[label] = metrics

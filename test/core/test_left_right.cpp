@@ -134,6 +134,7 @@ TEST(LeftRight, TriangulationNoLongerCollapsesTheLimbs) {
   exchange(views[2], "wri");
   TriangulationOptions off;
   off.left_right_check = false;
+  off.max_bone_ratio = 0;  // the bone-length check alone would rescue some of them too
   const Skeleton3DEstimate plain = triangulateSkeleton(views, off);
   const Skeleton3DEstimate checked = triangulateSkeleton(views, TriangulationOptions());
   EXPECT_EQ(plain.left_right_exchanges, 0);

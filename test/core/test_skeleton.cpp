@@ -32,6 +32,29 @@ TEST(Skeleton, UnionChannelMap) {
   EXPECT_LT(*used.rbegin(), kNumUnionJoints);
 }
 
+TEST(Skeleton, NominalLimbLengthsAreAnAdultsAndSymmetric) {
+  const auto& l = limbs();
+  const auto& len = nominalLimbLengths();
+  ASSERT_EQ(len.size(), l.size());
+  const auto length = [&](int parent, int child) {
+    for (size_t i = 0; i < l.size(); ++i)
+      if (l[i] == std::make_pair(parent, child)) return len[i];
+    return -1.0;
+  };
+  for (double v : len) EXPECT_GT(v, 0.05);
+  // left and right limbs alike: hips, thighs, shins, shoulders, upper arms, forearms
+  EXPECT_DOUBLE_EQ(length(0, 1), length(0, 4));
+  EXPECT_DOUBLE_EQ(length(1, 2), length(4, 5));
+  EXPECT_DOUBLE_EQ(length(2, 3), length(5, 6));
+  EXPECT_DOUBLE_EQ(length(8, 11), length(8, 14));
+  EXPECT_DOUBLE_EQ(length(11, 12), length(14, 15));
+  EXPECT_DOUBLE_EQ(length(12, 13), length(15, 16));
+  // ankle to head top along the chain: a 1.75 m adult less the ankle's height above the floor
+  const double chain =
+      length(2, 3) + length(1, 2) + length(0, 7) + length(7, 8) + length(8, 9) + length(9, 10);
+  EXPECT_NEAR(chain, 1.68, 0.06);
+}
+
 TEST(Skeleton, LimbsFromBodyPy) {
   const auto& l = limbs();
   ASSERT_EQ(l.size(), 16u);

@@ -1,7 +1,9 @@
 // Triangulation: DLT against cv::triangulatePoints, a known 3D skeleton through the distorted
-// H36M S9 cameras, outlier-view rejection, the official view rule, and bad input.
+// H36M S9 cameras, outlier-view rejection, the bone-length check, the official view rule, and bad
+// input.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <opencv2/calib3d.hpp>
 #include <random>
 #include <stdexcept>
@@ -150,6 +152,75 @@ TEST(Triangulation, OutlierViewIsRejected) {
   options.max_reprojection_error = 1e-12;
   options.min_views = 3;
   EXPECT_EQ(triangulateJoint(pointers(cams), obs, options).num_views, 3);
+}
+
+// Two confident views agree on a wrist a metre from the elbow: reprojection error cannot reject
+// them (two rays always meet), so the greedy rejection drops the two right views instead. The
+// bone-length check finds the pair of views that puts the wrist within reach of the elbow.
+TEST(Triangulation, BoneTooLongIsSolvedAgainFromTheViewsThatFit) {
+  const auto cams = h36mCameras();
+  const auto X = skeleton3d();
+  const int lwri = jointIndex("lwri");
+  const Eigen::Vector3d wrong = X[lwri] + Eigen::Vector3d(0.0, -0.9, 0.3);
+  auto views = project(cams, X);
+  for (int v : {0, 1}) views[v].joints[lwri].confidence = 0.6f;
+  for (int v : {2, 3}) {
+    const Eigen::Vector2d uv = cams[v].project(wrong);
+    views[v].joints[lwri] = {uv.x(), uv.y(), 0.95f, true};
+  }
+  TriangulationOptions options;
+  options.left_right_check = false;  // the wrong views are no left/right exchange
+  options.max_bone_ratio = 0;        // off: the greedy rejection keeps the wrong pair
+  const Skeleton3DEstimate unchecked = triangulateSkeleton(views, options);
+  EXPECT_LT((unchecked.joints[lwri].position - wrong).norm(), 1e-6);
+  EXPECT_EQ(unchecked.joints[lwri].views, (std::vector<int>{2, 3}));
+  EXPECT_EQ(unchecked.bone_corrections, 0);
+
+  options.max_bone_ratio = TriangulationOptions().max_bone_ratio;
+  const Skeleton3DEstimate checked = triangulateSkeleton(views, options);
+  const TriangulatedJoint& wrist = checked.joints[lwri];
+  EXPECT_TRUE(wrist.valid);
+  EXPECT_LT((wrist.position - X[lwri]).norm(), 1e-6);
+  EXPECT_EQ(wrist.views, (std::vector<int>{0, 1}));
+  EXPECT_LT(wrist.reprojection_error, 1e-6);
+  EXPECT_NEAR(wrist.confidence, 0.6, 1e-6);
+  EXPECT_EQ(checked.bone_corrections, 1);
+  EXPECT_EQ(checked.implausible_bones, 0);
+  for (int j = 0; j < kNumJoints; ++j) {  // the plausible joints are left as they were
+    if (j != lwri) {
+      EXPECT_LT((checked.joints[j].position - X[j]).norm(), 1e-6) << j;
+    }
+  }
+}
+
+// Every view puts the elbow a metre off: no subset fits, so it stays (counted), and the wrist is
+// not judged against an elbow that failed the check.
+TEST(Triangulation, BoneNoViewsFitIsLeftAndCountedAndItsChildNotJudged) {
+  const auto cams = h36mCameras();
+  auto X = skeleton3d();
+  const int lelb = jointIndex("lelb"), lwri = jointIndex("lwri");
+  X[lelb] += Eigen::Vector3d(0.0, -1.0, 0.0);
+  TriangulationOptions options;
+  const Skeleton3DEstimate est = triangulateSkeleton(project(cams, X), options);
+  EXPECT_LT((est.joints[lelb].position - X[lelb]).norm(), 1e-6);
+  EXPECT_EQ(est.joints[lelb].num_views, 4);
+  EXPECT_LT((est.joints[lwri].position - X[lwri]).norm(), 1e-6);
+  EXPECT_EQ(est.implausible_bones, 1);
+  EXPECT_EQ(est.bone_corrections, 0);
+
+  const Eigen::Vector3d shoulder = X[jointIndex("lsho")];
+  TriangulatedJoint joint;
+  joint.position = Eigen::Vector3d(7, 7, 7);
+  std::vector<Joint2D> obs;
+  for (const View2D& v : project(cams, X)) obs.push_back(v.joints[lelb]);
+  EXPECT_FALSE(triangulateJointNear(pointers(cams), obs, options, shoulder, 0.4, joint));
+  EXPECT_EQ(joint.position, Eigen::Vector3d(7, 7, 7));  // unchanged
+  EXPECT_TRUE(triangulateJointNear(pointers(cams), obs, options, shoulder, 1.5, joint));
+  EXPECT_LT((joint.position - X[lelb]).norm(), 1e-6);
+  EXPECT_EQ(joint.num_views, 4);  // the seed pair took in the other two views
+
+  options.max_bone_ratio = std::nan("");
+  EXPECT_THROW(triangulateSkeleton(project(cams, X), options), std::invalid_argument);
 }
 
 TEST(Triangulation, ViewRuleNamesRoundTripAndUnknownOnesNameTheParameter) {

@@ -44,3 +44,16 @@ def test_each_split_has_its_default_number_of_worlds():
     assert split_parts("selection", 3) == 3  # an explicit --parts wins
     with pytest.raises(ValueError, match="--split"):
         split_parts("train")
+
+
+def test_bone_check_defaults_to_the_triangulations_and_the_official_decoding_turns_it_off():
+    from transfusion_pose import checkpoint_selection as cs
+    from transfusion_pose import evaluate
+    default = evaluate._parameters().field_default("include/transfusion_pose/triangulation.h",
+                                                   "TriangulationOptions", "max_bone_ratio")
+    assert default > 0
+    args = evaluate.build_parser().parse_args(["--models", "m.pt"])
+    assert args.max_bone_ratio is None and evaluate.max_bone_ratio(args) == default
+    official = evaluate.build_parser().parse_args(["--models", "m.pt"] + cs.DECODINGS["official"])
+    assert evaluate.max_bone_ratio(official) == 0.0
+    assert not official.subpixel and not official.left_right_check
