@@ -8,6 +8,7 @@
 #include <cctype>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
@@ -335,6 +336,7 @@ int main(int argc, char** argv) {
 
     const auto start = std::chrono::steady_clock::now();
     double fusion_ms = 0, triangulation_ms = 0;
+    int64_t left_right_exchanges = 0, bone_corrections = 0, implausible_bones = 0;
     int missing_images = 0, unreadable_images = 0;
     for (size_t f = 0; f < ids.size(); ++f) {
       const std::string& id = ids[f];
@@ -408,6 +410,9 @@ int main(int argc, char** argv) {
       const tp::FrameOutput result = pipeline.process(views);
       fusion_ms += result.fusion_ms;
       triangulation_ms += result.triangulation_ms;
+      left_right_exchanges += result.skeleton.left_right_exchanges;
+      bone_corrections += result.skeleton.bone_corrections;
+      implausible_bones += result.skeleton.implausible_bones;
       const tp::FilteredSkeleton filtered = filter.update(t / args.rate, result.skeleton);
       // Feedback as in the live graph: the published (filtered) root, and only a triangulated
       // one (the pair nodelet ignores a root with no views).
@@ -464,6 +469,9 @@ int main(int argc, char** argv) {
     line["frames_per_s"] = ids.size() / std::max(elapsed, 1e-9);
     line["filter"] = args.filter.enabled;
     line["filter_rejections"] = filter.rejections();
+    line["left_right_exchanges"] = left_right_exchanges;
+    line["bone_corrections"] = bone_corrections;
+    line["implausible_bones"] = implausible_bones;
     std::cout << line.dump() << std::endl;
   } catch (const tp::RigError& e) {
     std::cerr << "offline_pipeline: rig error: " << e.what() << "\n";

@@ -76,3 +76,18 @@ def test_localiser_finds_the_person_from_a_cold_start(dataset, tmp_path):
     assert summary["localiser_runs"] == 3 and summary["localiser_locks"] >= 1
     assert 0 < summary["localiser_ms_per_view"] < 1000
     assert summary["mpjpe_mm"] < 1000  # found: a full-frame guess is metres off
+
+
+def test_bone_check_is_counted_and_can_be_turned_off(dataset, tmp_path):
+    binary, data = dataset
+    out = str(tmp_path / "out.json")
+    runs = {}
+    for name, extra in (("on", ()), ("off", ("--max-bone-ratio", "0"))):
+        res = run(binary, data, out, "--crop", "gt", *extra)
+        assert res.returncode == 0, res.stderr
+        runs[name] = json.loads(res.stdout.strip().splitlines()[-1])
+    for key in ("left_right_exchanges", "bone_corrections", "implausible_bones"):
+        assert isinstance(runs["on"][key], int) and runs["on"][key] >= 0
+    assert runs["off"]["bone_corrections"] == 0 and runs["off"]["implausible_bones"] == 0
+    bad = run(binary, data, out, "--max-bone-ratio", "nan")
+    assert bad.returncode != 0 and "--max-bone-ratio" in bad.stderr
