@@ -43,7 +43,7 @@ const char* kUsage =
     "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
     "                        [--[no-]subpixel] [--[no-]left-right-check]\n"
     "                        [--view-rule weighted|official] [--max-bone-ratio R]\n"
-    "                        [--limit N]\n"
+    "                        [--max-reprojection-error PX] [--min-confidence C] [--limit N]\n"
     "                        [--precision fp32|bf16|auto] [--localiser L.pt]\n"
     "                        [--localiser-every N] [--filter | --no-filter]\n"
     "                        [--filter-<option> V ...] [--rate HZ] [--unfiltered-out RAW.json]\n"
@@ -77,6 +77,9 @@ const char* kUsage =
     "  --max-bone-ratio R  a joint further than R x its limb's nominal length from its parent\n"
     "                 is solved again from the views that fit (default 1.5; 0: off, the\n"
     "                 official protocol)\n"
+    "  --max-reprojection-error PX, --min-confidence C  the triangulation's outlier-view\n"
+    "                 rejection and weighted-rule threshold (defaults: TriangulationOptions, as\n"
+    "                 the triangulation nodelet's ~max_reprojection_error, ~min_confidence)\n"
     "  --limit N      process at most N frames\n"
     "  --filter       temporal filter of the skeletons (core JointFilter, as the triangulation\n"
     "                 nodelet's ~filter): for sequences only, so off by default here (datasets\n"
@@ -101,6 +104,8 @@ struct Args {
   bool subpixel = tp::PairFusionOptions().subpixel;
   bool left_right_check = tp::TriangulationOptions().left_right_check;
   double max_bone_ratio = tp::TriangulationOptions().max_bone_ratio;
+  double max_reprojection_error = tp::TriangulationOptions().max_reprojection_error;
+  double min_confidence = tp::TriangulationOptions().min_confidence;
   tp::JointFilterOptions filter;
   double rate = 10.0;
   std::string unfiltered_out;
@@ -159,6 +164,10 @@ Args parseArgs(int argc, char** argv) {
       args.view_rule = value;
     else if (flag == "--max-bone-ratio")
       args.max_bone_ratio = kCli.parseDouble(flag, value);
+    else if (flag == "--max-reprojection-error")
+      args.max_reprojection_error = kCli.parseDouble(flag, value);
+    else if (flag == "--min-confidence")
+      args.min_confidence = kCli.parseDouble(flag, value);
     else if (flag == "--threads")
       args.threads = kCli.parseInt(flag, value);
     else if (flag == "--limit")
@@ -188,6 +197,9 @@ Args parseArgs(int argc, char** argv) {
   if (args.threads < 1) kCli.usageError("--threads: must be >= 1");
   if (!std::isfinite(args.max_bone_ratio))
     kCli.usageError("--max-bone-ratio: must be finite (0 or less: off)");
+  if (std::isnan(args.max_reprojection_error))
+    kCli.usageError("--max-reprojection-error: must be a number (0 or less: off)");
+  if (!std::isfinite(args.min_confidence)) kCli.usageError("--min-confidence: must be finite");
   if (args.localiser_every < 0) kCli.usageError("--localiser-every: must be >= 0");
   if (!args.localiser.empty() && args.crop != "feedback")
     kCli.usageError("--localiser: only with --crop feedback");
@@ -297,6 +309,8 @@ int main(int argc, char** argv) {
     options.fusion.subpixel = args.subpixel;
     options.triangulation.left_right_check = args.left_right_check;
     options.triangulation.max_bone_ratio = args.max_bone_ratio;
+    options.triangulation.max_reprojection_error = args.max_reprojection_error;
+    options.triangulation.min_confidence = args.min_confidence;
     options.triangulation.rule = args.view_rule == "official"
                                      ? tp::TriangulationOptions::ViewRule::kOfficial
                                      : tp::TriangulationOptions::ViewRule::kWeighted;

@@ -91,3 +91,16 @@ def test_bone_check_is_counted_and_can_be_turned_off(dataset, tmp_path):
     assert runs["off"]["bone_corrections"] == 0 and runs["off"]["implausible_bones"] == 0
     bad = run(binary, data, out, "--max-bone-ratio", "nan")
     assert bad.returncode != 0 and "--max-bone-ratio" in bad.stderr
+
+
+def test_triangulation_flags_are_checked_by_name(dataset, tmp_path):
+    binary, data = dataset
+    out = str(tmp_path / "out.json")
+    for flag in ("--max-reprojection-error", "--min-confidence"):
+        bad = run(binary, data, out, flag, "nan")
+        assert bad.returncode != 0 and flag in bad.stderr
+    # min_confidence above every peak: no view votes, so no joint is triangulated
+    res = run(binary, data, out, "--crop", "gt", "--min-confidence", "100")
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout.strip().splitlines()[-1])
+    assert summary["missing_joints"] == 3 * 17
