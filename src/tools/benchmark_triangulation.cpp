@@ -1,7 +1,10 @@
-// Cost of the left/right check against the triangulation it precedes: one JSON line per rig size
-// (the H36M S9 cameras repeated to N views, a noisy skeleton with exchanged labels in some views),
-// milliseconds per instant for triangulateSkeleton with and without the check, and their ratio.
+// Cost of the left/right and bone-length checks against the triangulation they go with: one JSON
+// line per rig size (the H36M S9 cameras repeated to N views, a noisy standing skeleton with
+// exchanged labels in some views and wrists and ankles a metre off in others), milliseconds
+// per instant for triangulateSkeleton without either check, with the left/right check, and with
+// both (the defaults), and the ratios to the plain one.
 #include <Eigen/Core>
+#include <algorithm>
 #include <chrono>
 #include <iostream>
 #include <random>
@@ -22,24 +25,44 @@ const char* kUsage =
     "usage: benchmark_triangulation [--views N ...] [--runs R]\n"
     "\n"
     "Times triangulateSkeleton on N views (default 2 4 8; the H36M S9 rig's cameras repeated)\n"
-    "with and without the left/right check, R runs each (default 300), and prints one JSON line\n"
-    "per N: ms per instant, and the ratio checked / plain.\n";
+    "without checks, with the left/right check, and with both it and the bone-length check (the\n"
+    "defaults; wrists and ankles are a metre off in every third view, so it searches for them), R\n"
+    "runs each (default 300), and prints one JSON line per N: ms per instant, the ratios to the\n"
+    "plain triangulation, and the joints the bone check solved again or left.\n";
 const tp::Cli kCli{"benchmark_triangulation", kUsage};
 
+// A standing skeleton (metres, z up), joint order of skeleton.h.
+const std::vector<Eigen::Vector3d>& standing() {
+  static const std::vector<Eigen::Vector3d> X = {
+      {0.10, 0.20, 0.95}, {0.00, 0.20, 0.95}, {0.00, 0.22, 0.50},  {0.00, 0.25, 0.08},
+      {0.20, 0.20, 0.95}, {0.20, 0.18, 0.50}, {0.20, 0.15, 0.08},  {0.10, 0.21, 1.18},
+      {0.10, 0.22, 1.45}, {0.10, 0.12, 1.55}, {0.10, 0.20, 1.68},  {0.28, 0.22, 1.42},
+      {0.35, 0.15, 1.15}, {0.40, 0.05, 0.92}, {-0.08, 0.22, 1.42}, {-0.15, 0.28, 1.15},
+      {-0.12, 0.05, 1.00}};
+  return X;
+}
+
+// 3 px noise; every third view (from the second) has the knees' labels exchanged, and every third
+// (from the third) sees the wrists and ankles a metre away with more confidence than the others,
+// so that the bone-length check searches for all four: the checks' worst case.
 std::vector<tp::View2D> noisyViews(const std::vector<tp::CameraModel>& cameras) {
   std::mt19937 rng(3);
   std::normal_distribution<double> noise(0.0, 3.0);
+  const std::vector<int> ends = {tp::jointIndex("lwri"), tp::jointIndex("rwri"),
+                                 tp::jointIndex("lank"), tp::jointIndex("rank")};
   std::vector<tp::View2D> views;
   for (size_t c = 0; c < cameras.size(); ++c) {
     tp::View2D view;
     view.camera = &cameras[c];
     for (int j = 0; j < tp::kNumJoints; ++j) {
-      const Eigen::Vector3d X(0.1 * (j % 3) - 0.1, 0.04 * j - 0.3, 0.1 * j);
+      const bool away = c % 3 == 2 && std::find(ends.begin(), ends.end(), j) != ends.end();
+      const Eigen::Vector3d X =
+          standing()[j] + (away ? Eigen::Vector3d(0.0, -1.0, 0.3) : Eigen::Vector3d::Zero());
       const Eigen::Vector2d uv = cameras[c].project(X);
       tp::Joint2D joint;
       joint.x = uv.x() + noise(rng);
       joint.y = uv.y() + noise(rng);
-      joint.confidence = 0.5f + 0.03f * static_cast<float>(j % 10);
+      joint.confidence = away ? 0.95f : 0.5f + 0.03f * static_cast<float>(j % 10);
       joint.valid = true;
       view.joints.push_back(joint);
     }
@@ -93,14 +116,21 @@ int main(int argc, char** argv) {
     std::vector<tp::CameraModel> cameras;
     for (int c = 0; c < n; ++c) cameras.push_back(rig.cameras[c % rig.cameras.size()].model());
     const auto views = noisyViews(cameras);
-    tp::TriangulationOptions plain, checked;
+    tp::TriangulationOptions plain, checked, defaults;
     plain.left_right_check = false;
-    msPerInstant(views, checked, 10);  // warm-up
+    plain.max_bone_ratio = 0;
+    checked.max_bone_ratio = 0;
+    msPerInstant(views, defaults, 10);  // warm-up
     const double plain_ms = msPerInstant(views, plain, runs);
     const double checked_ms = msPerInstant(views, checked, runs);
+    const double defaults_ms = msPerInstant(views, defaults, runs);
+    const tp::Skeleton3DEstimate estimate = tp::triangulateSkeleton(views, defaults);
     std::cout << "{\"views\": " << n << ", \"plain_ms\": " << plain_ms
               << ", \"checked_ms\": " << checked_ms << ", \"ratio\": " << checked_ms / plain_ms
-              << "}" << std::endl;
+              << ", \"defaults_ms\": " << defaults_ms
+              << ", \"defaults_ratio\": " << defaults_ms / plain_ms
+              << ", \"bone_corrections\": " << estimate.bone_corrections
+              << ", \"implausible_bones\": " << estimate.implausible_bones << "}" << std::endl;
   }
   return 0;
 }
