@@ -135,8 +135,9 @@ def read_curve(path):
 
 
 def plot_long_run(csv_path, out_png, target_mpjpe=80.0, target_collapse=5.0,
-                  setting="GT-root crops, the official decoding without the left/right check "
-                        "(evaluate.py --no-subpixel --no-left-right-check)"):
+                  setting="GT-root crops, the official decoding without the left/right and bone "
+                          "checks (evaluate.py --no-subpixel --no-left-right-check "
+                          "--max-bone-ratio 0)"):
     """MPJPE, left/right collapse and JDR per benchmark against training pairs seen, one line
     style per run (the fusion model solid, the single-view baseline dashed), with the targets."""
     runs = read_curve(csv_path)
