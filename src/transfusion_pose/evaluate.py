@@ -22,6 +22,7 @@ left/right collapse rate (a left and right joint triangulated onto the same limb
 Writes OUT/results.json, OUT/results.md and per-joint plots; prints the markdown table.
 """
 import argparse
+import functools
 import json
 import math
 import os
@@ -423,6 +424,12 @@ def max_bone_ratio(args):
     TriangulationOptions, where the nodelets take it from too)."""
     if args.max_bone_ratio is not None:
         return float(args.max_bone_ratio)
+    return _default_bone_ratio()
+
+
+@functools.lru_cache(maxsize=None)
+def _default_bone_ratio():
+    # read once per process: every part of every model asks
     return float(_parameters().field_default("include/transfusion_pose/triangulation.h",
                                              "TriangulationOptions", "max_bone_ratio"))
 
