@@ -43,6 +43,9 @@ size_t countNonFinite(const std::vector<float>& values);
 struct PairFusionOptions {
   bool subpixel = true;        // Gaussian peak refinement (false: the official cell argmax)
   bool keep_heatmaps = false;  // copy the heatmaps into ViewOutput (debug images)
+  // Also run the pair mirrored and average the heatmaps (flip_test.h): lower 2D error, twice the
+  // network time. Pair-frame models only (run() throws for a world-frame one).
+  bool flip_test = false;
 };
 
 // One pair's step. Holds the crop, ray and heatmap buffers between calls; not thread-safe (the
@@ -70,8 +73,13 @@ class PairFusion {
  private:
   std::shared_ptr<Network> network_;
   PairFusionOptions options_;
+  void runMirrored();  // the flip test's second pass, averaged into heatmaps_
+
   std::array<cv::Mat, 2> crops_, rays_;
   std::array<std::vector<float>, 2> heatmaps_;
+  std::array<cv::Mat, 2> flipped_crops_, flipped_rays_;  // flip test buffers
+  std::array<std::vector<float>, 2> flipped_heatmaps_, unflipped_;
+  std::vector<int> mirror_;
   StageTimes times_;
 };
 

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "transfusion_pose/flip_test.h"
 #include "transfusion_pose/gpe.h"
 #include "transfusion_pose/network.h"
 #include "transfusion_pose/skeleton.h"
@@ -70,6 +71,7 @@ std::array<ViewOutput, 2> PairFusion::run(const ViewInput& a, const ViewInput& b
   network_->run(crops_, rays_, heatmaps_);
   times_.normalise_ms = network_->lastStageTimes().normalise_ms;
   times_.inference_ms = network_->lastStageTimes().inference_ms;
+  if (options_.flip_test) runMirrored();
 
   t = Clock::now();
   std::array<ViewOutput, 2> out;
@@ -85,6 +87,31 @@ std::array<ViewOutput, 2> PairFusion::run(const ViewInput& a, const ViewInput& b
   times_.decode_ms = msSince(t);
   times_.total_ms = msSince(start);
   return out;
+}
+
+void PairFusion::runMirrored() {
+  const NetworkMetadata& meta = network_->metadata();
+  const std::string refusal = flipTestRefusal(meta);
+  if (!refusal.empty()) throw std::invalid_argument("PairFusion: flip_test: " + refusal);
+  const GpeFrame frame = parseGpeFrame(meta.gpe_frame);
+  if (mirror_.empty()) mirror_.assign(unionMirror().begin(), unionMirror().end());
+  for (int v = 0; v < 2; ++v) {
+    cv::flip(crops_[v], flipped_crops_[v], 1);
+    if (frame == GpeFrame::kPair)
+      mirrorTokenRays(rays_[v], meta.tokensPerSide(), flipped_rays_[v]);
+    else
+      rays_[v].copyTo(flipped_rays_[v]);  // unused by the model
+  }
+  network_->run(flipped_crops_, flipped_rays_, flipped_heatmaps_);
+  times_.normalise_ms += network_->lastStageTimes().normalise_ms;
+  times_.inference_ms += network_->lastStageTimes().inference_ms;
+  const int hm = meta.heatmapSize();
+  for (int v = 0; v < 2; ++v) {
+    unflipHeatmaps(flipped_heatmaps_[v], meta.channels, hm, meta.heatmap_stride, mirror_,
+                   unflipped_[v]);
+    std::vector<float>& plain = heatmaps_[v];
+    for (size_t i = 0; i < plain.size(); ++i) plain[i] = 0.5f * (plain[i] + unflipped_[v][i]);
+  }
 }
 
 size_t countNonFinite(const std::vector<float>& values) {

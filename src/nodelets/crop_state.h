@@ -9,6 +9,7 @@
 #include <mutex>
 #include <opencv2/core.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "pair_fusion_parameters.h"
@@ -19,8 +20,10 @@ namespace transfusion_pose {
 
 class CropState {
  public:
-  CropState(const CropPolicyOptions& crop, const PairFusionOptions& fusion)
-      : policy_(crop), fusion_(fusion) {}
+  // flip_refusal: flipTestRefusal() of the loaded model ("" when flip_test may be switched on).
+  CropState(const CropPolicyOptions& crop, const PairFusionOptions& fusion,
+            std::string flip_refusal = "")
+      : policy_(crop), fusion_(fusion), flip_refusal_(std::move(flip_refusal)) {}
 
   std::mutex& mutex() { return mutex_; }
 
@@ -53,13 +56,14 @@ class CropState {
   // A dynamic_reconfigure request; the caller (Reconfigure) holds mutex().
   void applyLocked(PairFusionConfig& request, const PairFusionConfig& in_force,
                    std::vector<Refusal>* refused) {
-    applyConfig(request, in_force, fusion_, policy_, refused);
+    applyConfig(request, in_force, fusion_, policy_, flip_refusal_, refused);
   }
 
  private:
   mutable std::mutex mutex_;
   CropPolicy policy_;
   PairFusionOptions fusion_;
+  std::string flip_refusal_;
 };
 
 }  // namespace transfusion_pose

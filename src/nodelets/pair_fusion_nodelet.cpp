@@ -5,7 +5,8 @@
 // all views), round-robin, older sets dropped and counted. When a camera goes silent, its
 // partner runs with a stand-in partner (StandInPairs) so its view is not lost. Publishes
 // Keypoints2D per view with the input header, plus lazily drawn debug and heatmap images. The
-// crop rule timeouts, ROI scale and subpixel decoding are tunable at run time (cfg/PairFusion.cfg).
+// crop rule timeouts, ROI scale, subpixel decoding and the flip test are tunable at run time
+// (cfg/PairFusion.cfg).
 #include <cv_bridge/cv_bridge.h>
 #include <nodelet/nodelet.h>
 #include <sensor_msgs/RegionOfInterest.h>
@@ -26,6 +27,7 @@
 #include "pair_input.h"
 #include "reconfigure.h"
 #include "start_guard.h"
+#include "transfusion_pose/flip_test.h"
 #include "transfusion_pose/person_localiser.h"
 #include "transfusion_pose/stand_in_pairs.h"
 #include "view_publisher.h"
@@ -121,7 +123,10 @@ void PairFusionNodelet::start() {
     throw StartGuard::Failure("~" + std::string(e.what()));
   }
   models_ = loadPairFusionModels(params_);
-  crops_ = std::make_unique<CropState>(params_.crop, params_.fusion);
+  const std::string flip_refusal = flipTestRefusal(models_.network->metadata());
+  if (params_.fusion.flip_test && !flip_refusal.empty())
+    throw StartGuard::Failure("~flip_test: " + flip_refusal);
+  crops_ = std::make_unique<CropState>(params_.crop, params_.fusion, flip_refusal);
   NODELET_INFO("loaded %s (%d px, gpe frame %s, %s), %zu pair(s)", params_.model_path.c_str(),
                models_.fusion->imageSize(), models_.network->metadata().gpe_frame.c_str(),
                precisionName(params_.precision), indices.size());
@@ -286,7 +291,7 @@ void PairFusionNodelet::process(PairInput& pair, const PairSet& set) {
     pair.crop_source[v] = source[v];
   }
   const int views = pair.stand_in ? 1 : 2;       // a stand-in publishes its orphan's view only
-  PairFusionOptions options = crops_->fusion();  // subpixel may change at run time
+  PairFusionOptions options = crops_->fusion();  // subpixel, flip_test may change at run time
   options.keep_heatmaps = false;                 // lazy: copy heatmaps only when someone looks
   for (int v = 0; v < views; ++v)
     options.keep_heatmaps = options.keep_heatmaps || cameras_[pair.cam[v]]->out->wantsHeatmaps();

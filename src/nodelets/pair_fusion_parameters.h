@@ -76,6 +76,7 @@ inline PairFusionParameters readPairFusionParameters(const ros::NodeHandle& pnh)
   pnh.param("queue_size", p.queue_size, p.queue_size);
   pnh.param("slop", p.slop, p.slop);
   pnh.param("subpixel", p.fusion.subpixel, p.fusion.subpixel);
+  pnh.param("flip_test", p.fusion.flip_test, p.fusion.flip_test);
   pnh.param("use_roi", p.use_roi, p.use_roi);
   pnh.param("use_tf", p.use_tf, p.use_tf);
   pnh.param("tf_timeout", p.tf_timeout, p.tf_timeout);
@@ -116,6 +117,7 @@ inline PairFusionParameters readPairFusionParameters(const ros::NodeHandle& pnh)
 inline PairFusionConfig toConfig(const PairFusionParameters& p) {
   PairFusionConfig c;
   c.subpixel = p.fusion.subpixel;
+  c.flip_test = p.fusion.flip_test;
   c.track_timeout = p.crop.track_timeout;
   c.roi_timeout = p.crop.roi_timeout;
   c.roi_scale = p.crop.roi_scale;
@@ -126,8 +128,13 @@ inline PairFusionConfig toConfig(const PairFusionParameters& p) {
 // reads it per set), the crop rule timeouts and scale into the crop policy (which refuses what it
 // cannot use).
 inline void applyConfig(PairFusionConfig& r, const PairFusionConfig& now, PairFusionOptions& fusion,
-                        CropPolicy& policy, std::vector<Refusal>* refused) {
+                        CropPolicy& policy, const std::string& flip_refusal,
+                        std::vector<Refusal>* refused) {
   take("subpixel", r.subpixel, now.subpixel, refused, [&](bool v) { fusion.subpixel = v; });
+  take("flip_test", r.flip_test, now.flip_test, refused, [&](bool v) {
+    if (v && !flip_refusal.empty()) throw std::invalid_argument(flip_refusal);
+    fusion.flip_test = v;
+  });
   const auto crop = [&](double CropPolicyOptions::*field) {
     return [&policy, field](double v) {
       CropPolicyOptions o = policy.options();

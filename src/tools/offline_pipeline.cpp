@@ -41,7 +41,7 @@ namespace {
 const char* kUsage =
     "usage: offline_pipeline --rig RIG.yaml --frames DIR --model M.pt --out OUT.json\n"
     "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
-    "                        [--[no-]subpixel] [--[no-]left-right-check]\n"
+    "                        [--[no-]subpixel] [--[no-]flip-test] [--[no-]left-right-check]\n"
     "                        [--view-rule weighted|official] [--max-bone-ratio R]\n"
     "                        [--max-reprojection-error PX] [--min-confidence C] [--limit N]\n"
     "                        [--precision fp32|bf16|auto] [--localiser L.pt]\n"
@@ -71,6 +71,8 @@ const char* kUsage =
     "                 emulated and slow elsewhere), auto (bf16 where the CPU has it)\n"
     "  --no-subpixel  the official decoding: each joint at its heatmap cell; by default\n"
     "                 (--subpixel) the peak is refined between cells (a Gaussian fit)\n"
+    "  --flip-test    also run every pair mirrored left-right and average the heatmaps (twice\n"
+    "                 the network time; pair-frame models only); off by default\n"
     "  --view-rule R  triangulation view rule (default weighted)\n"
     "  --no-left-right-check  triangulate each view's left/right labels as the network gave\n"
     "                 them; by default they are checked against the other views first\n"
@@ -102,6 +104,7 @@ struct Args {
   int threads = 2;
   int limit = -1;
   bool subpixel = tp::PairFusionOptions().subpixel;
+  bool flip_test = tp::PairFusionOptions().flip_test;
   bool left_right_check = tp::TriangulationOptions().left_right_check;
   double max_bone_ratio = tp::TriangulationOptions().max_bone_ratio;
   double max_reprojection_error = tp::TriangulationOptions().max_reprojection_error;
@@ -136,6 +139,10 @@ Args parseArgs(int argc, char** argv) {
     }
     if (flag == "--subpixel" || flag == "--no-subpixel") {
       args.subpixel = flag == "--subpixel";
+      continue;
+    }
+    if (flag == "--flip-test" || flag == "--no-flip-test") {
+      args.flip_test = flag == "--flip-test";
       continue;
     }
     if (flag == "--left-right-check" || flag == "--no-left-right-check") {
@@ -307,6 +314,7 @@ int main(int argc, char** argv) {
 
     tp::PipelineOptions options;
     options.fusion.subpixel = args.subpixel;
+    options.fusion.flip_test = args.flip_test;
     options.triangulation.left_right_check = args.left_right_check;
     options.triangulation.max_bone_ratio = args.max_bone_ratio;
     options.triangulation.max_reprojection_error = args.max_reprojection_error;

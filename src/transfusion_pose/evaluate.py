@@ -401,6 +401,8 @@ def run_or_reuse(pipeline, part, model, out_json, args):
         key["subpixel"] = True
     if args.left_right_check:
         key["left_right_check"] = True
+    if args.flip_test:  # records of earlier runs (no flip test) stay reusable with it off
+        key["flip_test"] = True
     bones = max_bone_ratio(args)
     if bones > 0:  # records of earlier runs (no bone-length check) stay reusable with it off
         key["max_bone_ratio"] = bones
@@ -413,7 +415,8 @@ def run_or_reuse(pipeline, part, model, out_json, args):
                                                 "--subpixel" if args.subpixel else "--no-subpixel",
                                                 "--left-right-check" if args.left_right_check
                                                 else "--no-left-right-check",
-                                                "--max-bone-ratio", repr(bones)))
+                                                "--max-bone-ratio", repr(bones))
+                                    + (("--flip-test",) if args.flip_test else ()))
     with open(out_json + ".run", "w") as f:
         json.dump({"key": key, "summary": summary, "wall_s": seconds}, f)
     return summary, seconds
@@ -505,6 +508,9 @@ def build_parser():
                         "nominal length from its parent is solved again from the views that fit "
                         "(default: the triangulation's own, TriangulationOptions; 0: off, as the "
                         "official code)")
+    p.add_argument("--flip-test", action="store_true",
+                   help="offline_pipeline --flip-test: also run every pair mirrored left-right and "
+                        "average the heatmaps (twice the network time; pair-frame models only)")
     p.add_argument("--no-subpixel", dest="subpixel", action="store_false",
                    help="the official decoding (each joint at its heatmap cell, TEST.POST_PROCESS "
                         "false); by default each peak is refined between cells, as the nodelets "
@@ -566,7 +572,7 @@ def main(argv=None):
                         "pipeline_wall_s": None if wall is None else round(wall, 2), "crop": args.crop,
                         "precision": args.precision, "view_rule": args.view_rule,
                         "subpixel": args.subpixel, "left_right_check": args.left_right_check,
-                        "max_bone_ratio": max_bone_ratio(args),
+                        "max_bone_ratio": max_bone_ratio(args), "flip_test": args.flip_test,
                         "gpe_frame": meta.get("gpe_frame"), "fusion": meta.get("fusion"),
                         "provenance": meta.get("provenance")})
         results.setdefault(bench, {})[label] = metrics

@@ -3,6 +3,8 @@
 // step, the body frame, the crop policy and the pose file / evaluation maths.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <filesystem>
 #include <limits>
@@ -14,6 +16,8 @@
 
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/evaluation.h"
+#include "transfusion_pose/flip_test.h"
+#include "transfusion_pose/gpe.h"
 #include "transfusion_pose/network.h"
 #include "transfusion_pose/pipeline.h"
 #include "transfusion_pose/pose_file.h"
@@ -215,6 +219,54 @@ TEST_F(PipelineNetwork, PairFrameModelIsInvariantToMovingTheWorldFrame) {
     }
   EXPECT_LT(pair_diff, 1e-4);
   EXPECT_GT(world_diff, 10 * pair_diff + 1e-5);
+}
+
+TEST_F(PipelineNetwork, FlipTestAveragesThePlainAndTheMirroredPair) {
+  const auto cameras = rigCameras(Eigen::Isometry3d::Identity());
+  const auto input = views(cameras, Eigen::Vector3d(0, 0, 0.95));
+  tp::PairFusionOptions options;
+  options.keep_heatmaps = true;
+  tp::PairFusion plain(pair_net_, options);
+  options.flip_test = true;
+  tp::PairFusion flipped(pair_net_, options);
+  const auto a = plain.run(input[0], input[1]);
+  const auto b = flipped.run(input[0], input[1]);
+
+  // By hand: the mirrored crops and rays through the network, mirrored back, averaged.
+  const tp::NetworkMetadata& meta = pair_net_->metadata();
+  const Eigen::Matrix3d frame = tp::pairFrame(cameras[0], cameras[1]);
+  std::array<cv::Mat, 2> crops, rays;
+  for (int v = 0; v < 2; ++v) {
+    cv::Mat crop, ray;
+    input[v].crop.warp(*input[v].image, crop);
+    cv::flip(crop, crops[v], 1);
+    tp::cropRays(*input[v].camera, input[v].crop, meta.token_stride, frame, ray);
+    tp::mirrorTokenRays(ray, meta.tokensPerSide(), rays[v]);
+  }
+  std::array<std::vector<float>, 2> maps;
+  pair_net_->run(crops, rays, maps);
+  const std::vector<int> mirror(tp::unionMirror().begin(), tp::unionMirror().end());
+  const int hm = meta.heatmapSize();
+  for (int v = 0; v < 2; ++v) {
+    std::vector<float> back;
+    tp::unflipHeatmaps(maps[v], meta.channels, hm, meta.heatmap_stride, mirror, back);
+    ASSERT_EQ(b[v].heatmaps.size(), back.size());
+    float worst = 0;
+    for (size_t i = 0; i < back.size(); ++i)
+      worst = std::max(worst, std::abs(b[v].heatmaps[i] - 0.5f * (a[v].heatmaps[i] + back[i])));
+    EXPECT_LT(worst, 1e-5f) << "view " << v;
+    EXPECT_NE(a[v].heatmaps, b[v].heatmaps);
+  }
+  EXPECT_GT(flipped.lastStageTimes().inference_ms, 0.0);
+
+  // A world-frame model has no mirrored rays: refused, naming the option.
+  tp::PairFusion world(world_net_, options);
+  try {
+    world.run(input[0], input[1]);
+    ADD_FAILURE() << "flip_test on a world-frame model should throw";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("flip_test"), std::string::npos) << e.what();
+  }
 }
 
 TEST_F(PipelineNetwork, PipelineRunsEveryPairAndSkipsMissingViews) {

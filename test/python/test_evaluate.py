@@ -57,3 +57,28 @@ def test_bone_check_defaults_to_the_triangulations_and_the_official_decoding_tur
     official = evaluate.build_parser().parse_args(["--models", "m.pt"] + cs.DECODINGS["official"])
     assert evaluate.max_bone_ratio(official) == 0.0
     assert not official.subpixel and not official.left_right_check
+
+
+def test_flip_test_is_off_by_default_and_a_flip_run_never_reuses_a_plain_one(tmp_path, monkeypatch):
+    from transfusion_pose import evaluate
+    calls = []
+
+    def fake_run(pipeline, part, model, out_json, crop, threads, precision="fp32", extra_args=()):
+        calls.append(list(extra_args))
+        with open(out_json, "w") as f:
+            f.write("{}")
+        return {"frames": 1}, 0.5
+
+    monkeypatch.setattr(evaluate, "run_pipeline", fake_run)
+    model = tmp_path / "m.pt"
+    model.write_bytes(b"x")
+    out_json = str(tmp_path / "part0.json")
+    plain = evaluate.build_parser().parse_args(["--models", str(model), "--reuse"])
+    flip = evaluate.build_parser().parse_args(["--models", str(model), "--reuse", "--flip-test"])
+    assert not plain.flip_test and flip.flip_test
+    evaluate.run_or_reuse("pipeline", str(tmp_path), str(model), out_json, plain)
+    evaluate.run_or_reuse("pipeline", str(tmp_path), str(model), out_json, plain)  # reused
+    evaluate.run_or_reuse("pipeline", str(tmp_path), str(model), out_json, flip)
+    evaluate.run_or_reuse("pipeline", str(tmp_path), str(model), out_json, flip)  # reused
+    assert len(calls) == 2
+    assert "--flip-test" not in calls[0] and calls[1][-1] == "--flip-test"

@@ -11,6 +11,7 @@ request is taken. With the knees' left/right labels exchanged in cam3 and cam4 (
 are triangulated from inconsistent views. The pair nodelet's server clamps and takes its crop
 and decoding settings.
 """
+import json
 import os
 import sys
 import time
@@ -153,10 +154,16 @@ class Reconfigure(unittest.TestCase):
     def test_pair_nodelet_takes_and_clamps(self):
         client = dynamic_reconfigure.client.Client("/pair_fusion", timeout=60)
         defaults = client.get_configuration(timeout=10)
-        self.assertEqual((defaults["subpixel"], defaults["roi_scale"]), (True, 1.0))
+        self.assertEqual((defaults["subpixel"], defaults["flip_test"], defaults["roi_scale"]),
+                         (True, False, 1.0))
         response = client.update_configuration(
-            {"subpixel": False, "track_timeout": 0.5, "roi_scale": 100.0})
+            {"subpixel": False, "flip_test": True, "track_timeout": 0.5, "roi_scale": 100.0})
         self.assertFalse(response["subpixel"])
+        # The shipped model's GPE is in the pair frame; prepare.sh's stand-in random export (no
+        # shipped model) is a world-frame one, for which the flip test is refused.
+        with open(os.path.join(os.environ["TRANSFUSION_POSE_TEST_DATA"], "model.json")) as f:
+            random_model = json.load(f)["random"]
+        self.assertEqual(response["flip_test"], not random_model)
         self.assertAlmostEqual(response["track_timeout"], 0.5)
         self.assertAlmostEqual(response["roi_scale"], 10.0)  # the .cfg's maximum
         self.assertAlmostEqual(rospy.get_param("/pair_fusion/roi_scale"), 10.0)
