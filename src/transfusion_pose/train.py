@@ -80,6 +80,10 @@ def build_parser():
     p.add_argument("--gpe-loss-weight", type=float, default=1.0)
     p.add_argument("--supervise-all-channels", action="store_true",
                    help="also supervise union channels 8/10/13 (thorax, upper_neck, head_top)")
+    p.add_argument("--mirror", action="store_true",
+                   help="show every other (sample, pass) of the synthetic stream mirrored left-right "
+                        "(both views: the view of a mirrored world, mirror.py), so the sides are "
+                        "learnt from the body; with --reuse 4 each sample is seen twice each way")
     p.add_argument("--scale-jitter", type=float, default=0.1,
                    help="crop side x U(1-s, 1+s), rendered by the sampler (no rotation)")
     p.add_argument("--shift-jitter", type=float, default=0.05,
@@ -167,6 +171,8 @@ def check_args(args):
     if args.dataset == "synth" and given:
         raise ValueError(f"{', '.join(given)}: only with --dataset h36m or offline (the synthetic "
                          "stream is endless: --steps)")
+    if args.mirror and args.dataset != "synth":
+        raise ValueError("--mirror: only with --dataset synth (the synthetic stream)")
     if args.lr_decay_epochs and not args.epochs:
         raise ValueError("--lr-decay-epochs: needs --epochs (without it the decays are --decay-at "
                          "fractions of --steps)")

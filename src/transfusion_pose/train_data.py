@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from transfusion_pose import gpe as gpe_mod
+from transfusion_pose import mirror
 from transfusion_pose.crop import Crop
 from transfusion_pose.model import preprocess_crops
 from transfusion_pose.targets import heatmap_targets, supervised_channels
@@ -222,14 +223,23 @@ def photometric_jitter(image, rng):
     return np.clip(x * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
 
-def reused_sample(cache, index, pass_):
-    """robust_sample, with the views photometrically re-jittered on passes after the first."""
+def reused_sample(cache, index, pass_, mirrored=False):
+    """robust_sample, with the views photometrically re-jittered on passes after the first, and
+    mirrored left-right (mirror.py) when asked."""
     sample = robust_sample(cache, index)
+    if mirrored:
+        sample = mirror.mirror_sample(sample)
     if pass_ == 0:
         return sample
     rng = np.random.default_rng([index, pass_, 11])
     views = [dict(v, image=photometric_jitter(v["image"], rng)) for v in sample["views"]]
     return dict(sample, views=views)
+
+
+def is_mirrored(index, pass_):
+    """--mirror: which (sample, pass) is shown mirrored; alternating, so with an even --reuse
+    each sample is seen as often each way."""
+    return (index + pass_) % 2 == 1
 
 
 class PairStream(torch.utils.data.IterableDataset):
@@ -269,7 +279,8 @@ class PairStream(torch.utils.data.IterableDataset):
             batch = []
             for k in range(a.batch_size):
                 index, pass_ = reuse_schedule(step * a.batch_size + k, reuse, REUSE_BLOCK)
-                batch.append(make_example(sample_views(reused_sample(cache, index, pass_)),
+                mirrored = getattr(a, "mirror", False) and is_mirrored(index, pass_)
+                batch.append(make_example(sample_views(reused_sample(cache, index, pass_, mirrored)),
                                           a.image_size, a.gpe_frame, supervised))
             yield collate(batch)
             step += nworkers
