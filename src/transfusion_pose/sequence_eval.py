@@ -112,6 +112,8 @@ def build_parser():
     p.add_argument("--out", default=os.path.join("runs", "eval_sequence"))
     p.add_argument("--pipeline", default=os.environ.get("TRANSFUSION_OFFLINE_PIPELINE"))
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--flip-test", action="store_true",
+                   help="offline_pipeline --flip-test in both runs (each pair also mirrored)")
     return p
 
 
@@ -124,10 +126,11 @@ def main(argv=None):
     pipeline = find_binary(args.pipeline, PIPELINE_CANDIDATES, "offline_pipeline")
     ids, absent, gt = frame_ids(args.dataset)
     runs = {}
-    extra = []
+    common = ["--flip-test"] if args.flip_test else []
+    extra = list(common)
     if args.localiser:
-        extra = ["--localiser", args.localiser, "--localiser-every", str(args.localiser_every)]
-    for name, crop, flags in (("gt_crop", "gt", []), ("live", "feedback", extra)):
+        extra += ["--localiser", args.localiser, "--localiser-every", str(args.localiser_every)]
+    for name, crop, flags in (("gt_crop", "gt", common), ("live", "feedback", extra)):
         out_json = os.path.join(args.out, f"{name}.json")
         summary, wall = run_pipeline(pipeline, args.dataset, args.model, out_json, crop,
                                      args.threads, extra_args=flags)
@@ -136,6 +139,7 @@ def main(argv=None):
         runs[name]["wall_s"] = round(wall, 1)
     result = {"dataset": os.path.abspath(args.dataset), "frames": len(ids),
               "absent_frames": len(absent), "localiser": args.localiser or None,
+              "flip_test": args.flip_test,
               **compare(runs["gt_crop"], runs["live"]),
               "live_lock_delays": runs["live"]["lock_delays"],
               "live_missed_frames": runs["live"]["missed_frames"],
