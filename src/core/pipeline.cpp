@@ -43,6 +43,9 @@ void checkView(const ViewInput& view, int image_size, const char* which) {
 PairFusion::PairFusion(std::shared_ptr<Network> network, const PairFusionOptions& options)
     : network_(std::move(network)), options_(options) {
   if (!network_) throw std::invalid_argument("PairFusion: network is null");
+  // The model is fixed for this object: whether it can be flip-tested is known once.
+  flip_refusal_ = flipTestRefusal(network_->metadata());
+  if (flip_refusal_.empty()) mirror_.assign(unionMirror().begin(), unionMirror().end());
 }
 
 const NetworkMetadata& PairFusion::metadata() const { return network_->metadata(); }
@@ -90,11 +93,10 @@ std::array<ViewOutput, 2> PairFusion::run(const ViewInput& a, const ViewInput& b
 }
 
 void PairFusion::runMirrored() {
+  if (!flip_refusal_.empty())
+    throw std::invalid_argument("PairFusion: flip_test: " + flip_refusal_);
   const NetworkMetadata& meta = network_->metadata();
-  const std::string refusal = flipTestRefusal(meta);
-  if (!refusal.empty()) throw std::invalid_argument("PairFusion: flip_test: " + refusal);
   const GpeFrame frame = parseGpeFrame(meta.gpe_frame);
-  if (mirror_.empty()) mirror_.assign(unionMirror().begin(), unionMirror().end());
   for (int v = 0; v < 2; ++v) {
     cv::flip(crops_[v], flipped_crops_[v], 1);
     if (frame == GpeFrame::kPair)

@@ -10,23 +10,27 @@ reverse and y is negated (mirror_token_rays, the C++ mirrorTokenRays).
 """
 import numpy as np
 
-from transfusion_pose.skeleton import FLIP_PAIRS, UNION_JOINTS
+from transfusion_pose.skeleton import FLIP_PAIRS, JOINTS, UNION_JOINTS, UNION_TO_H36M
 
-
-def _union_mirror():
-    out = list(range(len(UNION_JOINTS)))
-    for i, name in enumerate(UNION_JOINTS):
-        if name[0] in "lr" and name[1:] and (("r" if name[0] == "l" else "l") + name[1:]) in UNION_JOINTS:
-            out[i] = UNION_JOINTS.index(("r" if name[0] == "l" else "l") + name[1:])
-    return out
-
-
-# Mirror image (left <-> right) of each union heatmap channel (the C++ unionMirror()).
-UNION_MIRROR = _union_mirror()
-# Mirror image of each H36M joint.
-H36M_MIRROR = list(range(17))
+# Mirror image (left <-> right) of each H36M joint, and of each union heatmap channel (the C++
+# unionMirror()): the H36M flip pairs through UNION_TO_H36M; the other union channels are on the
+# body's midline.
+H36M_MIRROR = list(range(len(JOINTS)))
+UNION_MIRROR = list(range(len(UNION_JOINTS)))
 for _a, _b in FLIP_PAIRS:
     H36M_MIRROR[_a], H36M_MIRROR[_b] = _b, _a
+    _ua, _ub = UNION_TO_H36M[_a], UNION_TO_H36M[_b]
+    UNION_MIRROR[_ua], UNION_MIRROR[_ub] = _ub, _ua
+
+
+def _mirror_of(joints, what):
+    """The mirror table for an array of union or H36M joints."""
+    n = len(joints)
+    if n == len(UNION_JOINTS):
+        return UNION_MIRROR
+    if n == len(JOINTS):
+        return H36M_MIRROR
+    raise ValueError(f"{what}: expected {len(UNION_JOINTS)} or {len(JOINTS)} joints, got {n}")
 
 # The world reflection of mirrored samples (any reflection gives the same network inputs).
 WORLD_MIRROR = np.diag([-1.0, 1.0, 1.0])
@@ -60,9 +64,7 @@ def mirror_view(view):
     cam = view["camera"]
     image = np.ascontiguousarray(view["image"][:, ::-1])
     joints = np.asarray(view["joints_2d"], np.float64)
-    mirror = UNION_MIRROR if joints.shape[0] == len(UNION_JOINTS) else H36M_MIRROR
-    if joints.shape[0] != len(mirror):
-        raise ValueError(f"joints_2d: expected {len(UNION_JOINTS)} or 17 joints, got {joints.shape}")
+    mirror = _mirror_of(joints, "joints_2d")
     joints = joints[mirror].copy()
     joints[:, 0] = cam.width - 1 - joints[:, 0]
     out = dict(view, image=image, camera=mirror_camera(cam), joints_2d=joints,
@@ -78,8 +80,7 @@ def mirror_sample(sample):
     out = dict(sample, views=[mirror_view(v) for v in sample["views"]])
     if "joints_3d" in sample and sample["joints_3d"] is not None:
         j = np.asarray(sample["joints_3d"], np.float64)
-        mirror = UNION_MIRROR if j.shape[0] == len(UNION_JOINTS) else H36M_MIRROR
-        out["joints_3d"] = (j[mirror] @ WORLD_MIRROR.T)
+        out["joints_3d"] = j[_mirror_of(j, "joints_3d")] @ WORLD_MIRROR.T
     return out
 
 
