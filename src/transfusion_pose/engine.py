@@ -156,7 +156,8 @@ def train_step(model, compute, optimizer, b, args):
         field = symmetric_epipolar_target(b["rays_world"][:, 0], b["centres"][:, 0],
                                           b["rays_world"][:, 1], b["centres"][:, 1], args.gamma)
     loss, hm_loss, gpe_loss = transfusion_loss(heatmaps, b["target"], b["weight"], gpe_out,
-                                               field, args.gpe_loss_weight)
+                                               field, args.gpe_loss_weight,
+                                               args.ohkm)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     if compute is not None:

@@ -78,6 +78,10 @@ def build_parser():
     p.add_argument("--warmup-steps", type=int, default=200, help="linear LR warm-up (from scratch)")
     p.add_argument("--gamma", type=float, default=10.0, help="epipolar field exponent")
     p.add_argument("--gpe-loss-weight", type=float, default=1.0)
+    p.add_argument("--ohkm", type=int, default=0, metavar="K",
+                   help="online hard keypoint mining: per view only the K hardest joints' heatmap "
+                        "terms count in the training loss (official TOPK 8; 0: off, all joints); "
+                        "validation always reports the plain loss")
     p.add_argument("--supervise-all-channels", action="store_true",
                    help="also supervise union channels 8/10/13 (thorax, upper_neck, head_top)")
     p.add_argument("--mirror", action="store_true",
@@ -181,6 +185,8 @@ def check_args(args):
                          "protocol's test subjects)")
     if args.init_backbone and args.init_from:
         raise ValueError("--init-backbone: give either --init-from or --init-backbone, not both")
+    if not 0 <= args.ohkm <= len(UNION_JOINTS):
+        raise ValueError(f"--ohkm: expected 0 (off) to {len(UNION_JOINTS)} joints, got {args.ohkm}")
     if args.steps <= 0 or args.batch_size <= 0:
         raise ValueError("steps/batch-size: expected positive integers")
     if not 0 <= args.seed < train_data.VAL_SEED_BASE:

@@ -108,6 +108,28 @@ def test_joints_mse_sums_views():
         joints_mse(pred, target, torch.ones(2, 3))
 
 
+def test_joints_mse_ohkm_keeps_the_hardest_joints_of_each_view():
+    pred = torch.zeros(2, 2, 3, 4, 4)
+    target = torch.zeros(2, 2, 3, 4, 4)
+    target[:, :, 0, 0, 0] = 1.0   # every view: joint 0 term 1/16
+    target[:, :, 1, :2, :] = 1.0  # every view: joint 1 term 8/16 (the hardest)
+    target[0, 1, 2, 0, :] = 1.0   # batch 0 view 1: joint 2 term 4/16
+    w = torch.ones(2, 2, 3)
+    plain = float(joints_mse(pred, target, w))
+    assert float(joints_mse(pred, target, w, ohkm_topk=3)) == pytest.approx(plain)
+    # k = 1: each (sample, view) keeps joint 1 (1/2), times C/k = 3; mean over batch, sum of views
+    assert float(joints_mse(pred, target, w, ohkm_topk=1)) == pytest.approx(2 * 3 * 0.5)
+    # k = 2: joint 1 and the next: (1/2 + 1/16) in three views, (1/2 + 1/4) in one
+    expected = (3 / 2) * ((0.5 + 1 / 16) * 3 + (0.5 + 0.25)) / 2
+    assert float(joints_mse(pred, target, w, ohkm_topk=2)) == pytest.approx(expected)
+    # a joint without weight is no hard joint
+    w[:, :, 1] = 0.0
+    assert float(joints_mse(pred, target, w, ohkm_topk=1)) == pytest.approx(
+        3 * ((1 / 16) * 3 + 0.25) / 2)
+    with pytest.raises(ValueError, match="ohkm_topk"):
+        joints_mse(pred, target, w, ohkm_topk=4)
+
+
 def _cams():
     cam_a = CameraModel.from_pose(640, 480, [[500, 0, 320], [0, 500, 240], [0, 0, 1]], np.zeros(5),
                                   "plumb_bob", [0.0, 0.0, 0.0], [0, 0, 0, 1], "a")
