@@ -79,6 +79,7 @@ class PairFusion {
   std::array<std::vector<float>, 2> heatmaps_;
   std::array<cv::Mat, 2> flipped_crops_, flipped_rays_;  // flip test buffers
   std::array<std::vector<float>, 2> flipped_heatmaps_, unflipped_;
+  bool pair_frame_ = false;   // the model's GPE is in the pair frame (its metadata, read once)
   std::string flip_refusal_;  // flipTestRefusal() of the network, "" when it can be flip-tested
   std::vector<int> mirror_;   // unionMirror(), when it can
   StageTimes times_;

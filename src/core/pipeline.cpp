@@ -43,7 +43,9 @@ void checkView(const ViewInput& view, int image_size, const char* which) {
 PairFusion::PairFusion(std::shared_ptr<Network> network, const PairFusionOptions& options)
     : network_(std::move(network)), options_(options) {
   if (!network_) throw std::invalid_argument("PairFusion: network is null");
-  // The model is fixed for this object: whether it can be flip-tested is known once.
+  // The model is fixed for this object: its GPE frame and whether it can be flip-tested are
+  // known once, not parsed from the metadata on every pair.
+  pair_frame_ = parseGpeFrame(network_->metadata().gpe_frame) == GpeFrame::kPair;
   flip_refusal_ = flipTestRefusal(network_->metadata());
   if (flip_refusal_.empty()) mirror_.assign(unionMirror().begin(), unionMirror().end());
 }
@@ -65,8 +67,7 @@ std::array<ViewOutput, 2> PairFusion::run(const ViewInput& a, const ViewInput& b
   // Both views' rays share one frame: the world (official) or the pair's canonical frame.
   t = Clock::now();
   Eigen::Matrix3d world_to_frame = Eigen::Matrix3d::Identity();
-  if (parseGpeFrame(meta.gpe_frame) == GpeFrame::kPair)
-    world_to_frame = pairFrame(*a.camera, *b.camera);
+  if (pair_frame_) world_to_frame = pairFrame(*a.camera, *b.camera);
   for (int v = 0; v < 2; ++v)
     cropRays(*views[v]->camera, views[v]->crop, meta.token_stride, world_to_frame, rays_[v]);
   times_.rays_ms = msSince(t);
@@ -96,10 +97,9 @@ void PairFusion::runMirrored() {
   if (!flip_refusal_.empty())
     throw std::invalid_argument("PairFusion: flip_test: " + flip_refusal_);
   const NetworkMetadata& meta = network_->metadata();
-  const GpeFrame frame = parseGpeFrame(meta.gpe_frame);
   for (int v = 0; v < 2; ++v) {
     cv::flip(crops_[v], flipped_crops_[v], 1);
-    if (frame == GpeFrame::kPair)
+    if (pair_frame_)
       mirrorTokenRays(rays_[v], meta.tokensPerSide(), flipped_rays_[v]);
     else
       rays_[v].copyTo(flipped_rays_[v]);  // unused by the model

@@ -279,7 +279,7 @@ class PairStream(torch.utils.data.IterableDataset):
             batch = []
             for k in range(a.batch_size):
                 index, pass_ = reuse_schedule(step * a.batch_size + k, reuse, REUSE_BLOCK)
-                mirrored = getattr(a, "mirror", False) and is_mirrored(index, pass_)
+                mirrored = a.mirror and is_mirrored(index, pass_)
                 batch.append(make_example(sample_views(reused_sample(cache, index, pass_, mirrored)),
                                           a.image_size, a.gpe_frame, supervised))
             yield collate(batch)
