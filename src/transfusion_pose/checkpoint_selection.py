@@ -14,6 +14,9 @@ about 25 MB to the git history.
           multiples of N, for the card
   score   the same for given models (weight averages, the shipped file)
   report  the ranking, the rule's verdict against --shipped, card table rows and a plot
+  curve-rows
+          the rows of docs/long_run_curve.csv for a run's exports: the test split with the
+          official decoding from the ledger, val PCK from the run's val.csv
 
 The ledger (--exports/scores.csv) has one row per (model file, split, decoding); a model file is
 known by its MD5, so a copy or a rename is not scored twice. Evaluations take a lock in
@@ -289,6 +292,44 @@ def report(args):
     return 0
 
 
+CURVE_FIELDS = (["run", "stage", "pairs_k"] + [f"{b}_{m}" for m in ("mpjpe", "collapse", "jdr")
+                                                 for b in KINDS] + ["val_pck"])
+
+
+def curve_rows(rows, run, name, stage, pairs_k, pairs_per_step, tag=None):
+    """docs/long_run_curve.csv rows (dicts of CURVE_FIELDS) of the exports of one training chain:
+    its test-split official-decoding scores, oldest step first. `stage` is a format string with
+    {step}; `pairs_k` the training pairs (thousands) seen before the chain's step 0."""
+    test = [r for r in rows if r["split"] == "test" and r["decoding"] == "official"
+            and r["kind"] == "export" and r["step"] is not None
+            and (tag is None or r["label"].startswith(f"{tag}_"))]
+    out = []
+    for r in sorted(test, key=lambda r: r["step"]):
+        val = validation_at(run, r["step"]) if run else {}
+        row = {"run": name, "stage": stage.format(step=r["step"]),
+               "pairs_k": f"{pairs_k + pairs_per_step * r['step'] / 1000:g}",
+               "val_pck": f"{val['val_pck']:.3f}" if "val_pck" in val else ""}
+        for b in KINDS:
+            for m in ("mpjpe", "collapse", "jdr"):
+                row[f"{b}_{m}"] = f"{float(r[f'{b}_{m}']):.1f}"
+        out.append(row)
+    return out
+
+
+def append_curve_rows(path, rows):
+    """Add the rows the csv (comment lines, then its header) lacks, by run and stage -> count."""
+    with open(path, newline="") as f:
+        lines = [line for line in f if not line.startswith("#")]
+    header = next(csv.reader(lines[:1]), None)
+    if header != CURVE_FIELDS:
+        raise ValueError(f"{path}: expected the header {','.join(CURVE_FIELDS)}, got {header}")
+    have = {(r["run"], r["stage"]) for r in csv.DictReader(lines)}
+    new = [r for r in rows if (r["run"], r["stage"]) not in have]
+    with open(path, "a", newline="") as f:
+        csv.DictWriter(f, fieldnames=CURVE_FIELDS, lineterminator="\n").writerows(new)
+    return len(new)
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="select_checkpoint.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -314,6 +355,19 @@ def build_parser():
     s.add_argument("--labels", nargs="+", default=None, help="default: the file names")
     s.add_argument("--test", action="store_true", help="also the test split, both decodings")
     sub.add_parser("report", help="the ranking, the rule's verdict, card rows and the plot")
+    c = sub.add_parser("curve-rows", help="docs/long_run_curve.csv rows of a chain's exports")
+    c.add_argument("--run", default=None, help="the training run's --out folder (val_pck from its "
+                   "val.csv; without it the column is empty)")
+    c.add_argument("--name", required=True, help="the csv's run column, e.g. 'fusion restart 4'")
+    c.add_argument("--stage", required=True, help="the stage column, {step} the export's step, "
+                   "e.g. 'long 5000+6000+4500+20500+30000 restart +{step} (lr 5e-5; mirrored pairs)'")
+    c.add_argument("--pairs-k", type=float, required=True,
+                   help="training pairs seen before the chain's step 0, thousands")
+    c.add_argument("--pairs-per-step", type=int, default=8, help="pairs per training step")
+    c.add_argument("--tag", default=None, help="only the exports labelled TAG_STEP")
+    c.add_argument("--append", default=None, metavar="CSV",
+                   help="add the rows it lacks to this csv (docs/long_run_curve.csv) instead of "
+                   "printing them")
     return p
 
 
@@ -329,6 +383,20 @@ def main(argv=None):
         if not os.path.isdir(args.run):
             raise ValueError(f"--run: {args.run} is not a folder")
         return watch(args)
+    if args.command == "curve-rows":
+        if args.pairs_k < 0 or args.pairs_per_step <= 0:
+            raise ValueError(f"--pairs-k/--pairs-per-step: expected >= 0 / > 0, got "
+                             f"{args.pairs_k} / {args.pairs_per_step}")
+        if "{step}" not in args.stage:
+            raise ValueError(f"--stage: expected a {{step}} field, got {args.stage!r}")
+        rows = curve_rows(read_ledger(args.exports), args.run, args.name, args.stage, args.pairs_k,
+                          args.pairs_per_step, args.tag)
+        if args.append:
+            print(f"{append_curve_rows(args.append, rows)} rows added to {args.append}")
+        else:
+            writer = csv.DictWriter(sys.stdout, fieldnames=CURVE_FIELDS, lineterminator="\n")
+            writer.writerows(rows)
+        return 0
     if args.command == "score":
         labels = args.labels or [os.path.splitext(os.path.basename(m))[0] for m in args.models]
         if len(labels) != len(args.models):

@@ -177,3 +177,40 @@ def test_bad_arguments_name_the_option(tmp_path):
                  "--tag", "t"])
     with pytest.raises(ValueError, match="--margin"):
         cs.main(["--exports", str(tmp_path / "e"), "--margin", "-1", "report"])
+    with pytest.raises(ValueError, match="--stage"):
+        cs.main(["--exports", str(tmp_path / "e"), "curve-rows", "--name", "n", "--stage", "s",
+                 "--pairs-k", "0"])
+
+
+def test_curve_rows_come_from_the_official_test_scores(tmp_path, capsys):
+    exports = tmp_path / "exports"
+    exports.mkdir()
+    for label, step, split, decoding, mpjpe in (("s23_1000", 1000, "test", "official", 60.44),
+                                                ("s23_1000", 1000, "test", "defaults", 50.0),
+                                                ("s23_500", 500, "selection", "defaults", 45.0),
+                                                ("s23_2000", 2000, "test", "official", 58.96),
+                                                ("x_3000", 3000, "test", "official", 70.0)):
+        row = {**ledger_row(label, 0.0, split, decoding), "step": step,
+               **cs.row_from_results(results_for(label, {b: mpjpe for b in cs.KINDS}), label)}
+        cs.append_ledger(str(exports), row)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "val.csv").write_text("step,time_s,val_pck\n1000,1.0,0.9204\n1500,2.0,0.93\n")
+    argv = ["--exports", str(exports), "curve-rows", "--run", str(run),
+            "--name", "fusion restart 4", "--stage", "long 30000 restart +{step}", "--pairs-k", "548", "--tag", "s23"]
+    assert cs.main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines == ["fusion restart 4,long 30000 restart +1000,556,60.4,60.4,60.4,0.6,0.6,0.6,"
+                     "45.0,45.0,45.0,0.920",
+                     "fusion restart 4,long 30000 restart +2000,564,59.0,59.0,59.0,0.6,0.6,0.6,"
+                     "45.0,45.0,45.0,"]  # no validation at step 2000: an empty cell
+    curve = tmp_path / "curve.csv"
+    curve.write_text("# a comment\n" + ",".join(cs.CURVE_FIELDS) + "\n" + lines[0] + "\n")
+    assert cs.main(argv + ["--append", str(curve)]) == 0
+    assert "1 rows added" in capsys.readouterr().out
+    assert curve.read_text().splitlines()[2:] == lines  # the row it had is not added twice
+    cs.main(argv + ["--append", str(curve)])
+    assert curve.read_text().splitlines()[2:] == lines
+    (tmp_path / "other.csv").write_text("run,stage\n")
+    with pytest.raises(ValueError, match="other.csv: expected the header"):
+        cs.main(argv + ["--append", str(tmp_path / "other.csv")])
