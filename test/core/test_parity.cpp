@@ -1,7 +1,8 @@
 // The C++ side of test/data/parity/geometry.json (written by make_geometry.py from the Python
 // package; test/python/test_parity.py checks the package against the same numbers): crops and
-// the root box rule, GPE rays in the world and pair frames, projection and undistortion, heatmap
-// decoding with and without the sub-cell refinement.
+// the root box rule, GPE rays in the world and pair frames, the flip test's mirrored rays and
+// channel table, projection and undistortion, heatmap decoding with and without the sub-cell
+// refinement.
 #include <gtest/gtest.h>
 
 #include <fstream>
@@ -10,6 +11,7 @@
 #include <string>
 
 #include "transfusion_pose/crop.h"
+#include "transfusion_pose/flip_test.h"
 #include "transfusion_pose/gpe.h"
 #include "transfusion_pose/heatmap_decoding.h"
 #include "transfusion_pose/rig.h"
@@ -73,6 +75,9 @@ TEST(Parity, GeometryMatchesTheSharedFixture) {
         expectRays(rays, c["tokens"], cj["rays_world"], what + " world");
         tp::cropRays(cam, crop, stride, M, rays);
         expectRays(rays, c["tokens"], cj["rays_pair"], what + " pair");
+        cv::Mat mirrored;
+        tp::mirrorTokenRays(rays, size / stride, mirrored);
+        expectRays(mirrored, c["tokens"], cj["rays_pair_mirrored"], what + " pair mirrored");
       }
       for (size_t i = 0; i < view["world_points"].size(); ++i) {
         const Eigen::Vector3d X = vec3(view["world_points"][i]);
@@ -117,4 +122,10 @@ TEST(Parity, HeatmapDecodingMatchesTheSharedFixture) {
       EXPECT_NEAR(joints[j].y, want["joints"][j][1].get<double>(), 1e-9) << decoding << " " << j;
     }
   }
+}
+
+TEST(Parity, FlipTestChannelTableMatchesTheSharedFixture) {
+  const std::vector<int> want = fixture()["union_mirror"].get<std::vector<int>>();
+  const auto& mirror = tp::unionMirror();
+  EXPECT_EQ(std::vector<int>(mirror.begin(), mirror.end()), want);
 }

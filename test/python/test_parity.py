@@ -1,6 +1,7 @@
 """The Python side of test/data/parity/geometry.json (make_geometry.py wrote it from this package;
 test/core/test_parity.cpp checks the C++ core against the same numbers): crops, GPE rays in the
-world and pair frames, projection, undistortion and heatmap decoding must still give them."""
+world and pair frames, the flip test's mirrored rays and channel table, projection, undistortion
+and heatmap decoding must still give them."""
 import json
 import os
 
@@ -10,6 +11,7 @@ import pytest
 from transfusion_pose.crop import Crop
 from transfusion_pose.gpe import crop_rays, pair_frame
 from transfusion_pose.heatmap_decoding import decode_heatmaps
+from transfusion_pose.mirror import UNION_MIRROR, mirror_token_rays
 from transfusion_pose.rig import load_rig
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
@@ -34,8 +36,10 @@ def test_geometry_matches_the_shared_fixture(case):
             np.testing.assert_allclose(crop.affine(), c["affine"], atol=1e-9)
             np.testing.assert_allclose(crop_rays(cam, crop, case["stride"])[tokens],
                                        c["rays_world"], atol=2e-7)
-            np.testing.assert_allclose(crop_rays(cam, crop, case["stride"], "pair", M)[tokens],
-                                       c["rays_pair"], atol=2e-7)
+            pair_rays = crop_rays(cam, crop, case["stride"], "pair", M)
+            np.testing.assert_allclose(pair_rays[tokens], c["rays_pair"], atol=2e-7)
+            mirrored = mirror_token_rays(pair_rays, case["size"] // case["stride"])
+            np.testing.assert_allclose(mirrored[tokens], c["rays_pair_mirrored"], atol=2e-7)
         world = np.array(view["world_points"])
         np.testing.assert_allclose(cam.project(world), view["projected"], atol=1e-9)
         np.testing.assert_allclose(cam.project_pinhole(world), view["pinhole"], atol=1e-9)
@@ -54,3 +58,7 @@ def test_heatmap_decoding_matches_the_shared_fixture(decoding):
     np.testing.assert_allclose(joints[valid], np.array(want["joints"])[valid], atol=1e-9)
     np.testing.assert_allclose(conf, want["confidence"], atol=1e-7)
     assert valid.tolist() == [True, True, True, False]
+
+
+def test_the_flip_tests_channel_table_matches_the_shared_fixture():
+    assert list(UNION_MIRROR) == FIXTURE["union_mirror"]

@@ -1,8 +1,9 @@
 #!/usr/bin/python3
 """Writes test/data/parity/geometry.json: inputs and the Python package's outputs for the concepts
 that exist in both languages (crop affine and the root box rule, GPE token rays in the world and
-the pair frame, projection with distortion, undistortion, heatmap decoding with and without the
-sub-cell peak refinement), on two rigs of the repository. Read by
+the pair frame, the flip test's mirrored pair-frame rays and left/right channel table, projection
+with distortion, undistortion, heatmap decoding with and without the sub-cell peak refinement), on
+two rigs of the repository. Read by
 test/core/test_parity.cpp and test/python/test_parity.py: if either side's geometry changes, one
 of them fails. Regenerate only on purpose (a deliberate change of the maths), and say so.
 
@@ -16,6 +17,7 @@ import numpy as np
 from transfusion_pose.crop import Crop
 from transfusion_pose.gpe import crop_rays, pair_frame
 from transfusion_pose.heatmap_decoding import decode_heatmaps
+from transfusion_pose.mirror import UNION_MIRROR, mirror_token_rays
 from transfusion_pose.rig import load_rig
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -51,7 +53,10 @@ def case(rig_path, pair, root):
             "crops": [{"kind": kind, "center": c.center.tolist(), "side": float(c.side),
                        "affine": np.asarray(c.affine()).tolist(),
                        "rays_world": rays(crop_rays(cam, c, STRIDE)),
-                       "rays_pair": rays(crop_rays(cam, c, STRIDE, "pair", M))}
+                       "rays_pair": rays(crop_rays(cam, c, STRIDE, "pair", M)),
+                       # the rays of the crop mirrored left-right (the flip test's second pass)
+                       "rays_pair_mirrored": rays(mirror_token_rays(
+                           crop_rays(cam, c, STRIDE, "pair", M), SIZE // STRIDE))}
                       for kind, c in crops],
             "world_points": world.tolist(),
             "projected": cam.project(world).tolist(),
@@ -90,7 +95,8 @@ def heatmaps():
 
 def main():
     doc = {"about": "written by make_geometry.py from the Python package; see its docstring",
-           "cases": [case(*c) for c in CASES], "heatmaps": heatmaps()}
+           "cases": [case(*c) for c in CASES], "heatmaps": heatmaps(),
+           "union_mirror": list(UNION_MIRROR)}
     with open(os.path.join(HERE, "geometry.json"), "w") as f:
         json.dump(doc, f, indent=None, separators=(",", ":"))
         f.write("\n")
