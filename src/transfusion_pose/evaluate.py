@@ -127,6 +127,11 @@ HIDDEN_MIN_VIEWS = 2
 # Left and right predictions closer than this fraction of their true distance count as collapsed
 # onto one limb (true knees are ~20 cm apart; 25 % leaves room for ordinary errors).
 LR_COLLAPSE_RATIO = 0.25
+# A joint this far from the truth is on the wrong limb or elsewhere (a wrong skeleton, not a
+# noisy one): the tail that a mean hides. On the h36m_s9 selection split the session-22 model's
+# wrists had a median error of 43-46 mm and a mean of 83-92 mm, about half of it from the 11-13 %
+# of frames beyond this.
+GROSS_ERROR_MM = 150.0
 # In an image, left/right pairs closer than this (px) are not counted: in a side view the two
 # knees may overlap, and then the same point is right for both.
 LR_MIN_IMAGE_DIST_PX = 8.0
@@ -159,7 +164,8 @@ def evaluate_poses(pred, gt, jdr_radius_px):
     single view cannot see them and fusion has to help. 'lr_collapse' is the fraction of
     (frame, left/right joint pair) where the two predictions lie closer than LR_COLLAPSE_RATIO x
     their true distance: a network that has not learnt which limb is left puts both on one limb;
-    'lr_collapse_2d' counts the same per view in the image.
+    'lr_collapse_2d' counts the same per view in the image. 'gross_joints' is the fraction of the
+    triangulated joints more than GROSS_ERROR_MM off (and per joint, with the median error).
     frames, missing_joints, mpjpe_mm (and per joint), occluded_frames, mpjpe_occluded_mm, jdr
     (and per joint) and jdr_visible are defined as the C++ summary of offline_pipeline --gt
     (src/core/evaluation.cpp); test_evaluate_parity.py pins the two to each other.
@@ -219,10 +225,16 @@ def evaluate_poses(pred, gt, jdr_radius_px):
         return float(np.mean(x)) if len(x) else nan
     with np.errstate(invalid="ignore", divide="ignore"):
         jdr_joint = jdr_hits / jdr_count
+    scored = sum(len(e) for e in per_joint)
+    gross = [int(np.sum(np.asarray(e) > GROSS_ERROR_MM)) for e in per_joint]
     return {
         "frames": matched, "unmatched_frames": unmatched, "missing_joints": missing,
         "mpjpe_mm": mean(frame_err),
         "mpjpe_per_joint_mm": [mean(e) for e in per_joint],
+        "median_per_joint_mm": [float(np.median(e)) if e else nan for e in per_joint],
+        "gross_error_mm": GROSS_ERROR_MM,
+        "gross_joints": sum(gross) / scored if scored else nan,
+        "gross_per_joint": [g / len(e) if e else nan for g, e in zip(gross, per_joint)],
         "occluded_frames": occluded_frames, "mpjpe_occluded_mm": mean(occl_err),
         "hidden_joints": len(hidden_err), "mpjpe_hidden_joints_mm": mean(hidden_err),
         "jdr_threshold_px": jdr_radius_px,
@@ -371,19 +383,20 @@ def markdown_table(results):
     labels = list(dict.fromkeys(l for b in benches for l in results[b]))
     head = ["model"] + [f"{b} {m}" for b in benches
                         for m in ("MPJPE mm", "occluded-frame MPJPE mm", "hidden-joint MPJPE mm",
-                                  "JDR %", "L/R collapse %")]
+                                  "JDR %", "L/R collapse %", f"joints > {GROSS_ERROR_MM:g} mm %")]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label in labels:
         cells = [label]
         for b in benches:
             m = results[b].get(label)
             if m is None:
-                cells += ["not measured"] * 5
+                cells += ["not measured"] * 6
             else:
                 cells += [_fmt(m["mpjpe_mm"]), _fmt(m["mpjpe_occluded_mm"]),
                           _fmt(m.get("mpjpe_hidden_joints_mm")),
                           _fmt(100 * m["jdr"] if m["jdr"] == m["jdr"] else m["jdr"]),
-                          _fmt(100 * m["lr_collapse"] if "lr_collapse" in m else None)]
+                          _fmt(100 * m["lr_collapse"] if "lr_collapse" in m else None),
+                          _fmt(100 * m["gross_joints"] if "gross_joints" in m else None)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

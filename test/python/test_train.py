@@ -356,8 +356,9 @@ def test_evaluate_poses_hand_made():
     assert m["jdr_visible"] == pytest.approx(17 / 33)
     # joint 0 is hidden in 1 view only: below HIDDEN_MIN_VIEWS = 2, so no hidden joints
     assert m["hidden_joints"] == 0
+    assert m["gross_joints"] == 0.0 and m["median_per_joint_mm"][0] == pytest.approx(20.0)
     table = markdown_table({"bench": {"m": m}})
-    assert "| m | 20.0 | 30.0 | n/a | 50.0 |" in table
+    assert "| m | 20.0 | 30.0 | n/a | 50.0 |" in table and table.endswith(" | 0.0 |")
     gt["frames"][1]["views"]["d"] = {"joints_2d": [[10, 10]] * J, "visible": [False] * 3 + [True] * (J - 3)}
     m = evaluate_poses(pred, gt, jdr_threshold(128))
     assert m["hidden_joints"] == 1 and m["mpjpe_hidden_joints_mm"] == pytest.approx(30.0)
@@ -388,7 +389,11 @@ def test_evaluate_poses_counts_left_right_collapse():
     m = evaluate_poses(pred, gt, 6.4)
     assert m["lr_collapse"] == pytest.approx(1 / 12)
     assert m["lr_pairs_2d"] == 5 and m["lr_collapse_2d"] == pytest.approx(1 / 5)
-    assert markdown_table({"b": {"m": m}}).endswith(" | 8.3 |")
+    # the collapsed left knee is 160 mm off, the swapped knees 200 mm: 3 of 34 joints gross
+    assert m["gross_joints"] == pytest.approx(3 / 34)
+    assert m["gross_per_joint"][l] == pytest.approx(1.0) and m["gross_per_joint"][r] == 0.5
+    assert m["gross_per_joint"][0] == 0.0
+    assert markdown_table({"b": {"m": m}}).endswith(" | 8.3 | 8.8 |")
 
 
 def test_robust_sample_substitutes_failing_indices():
