@@ -30,6 +30,10 @@ def main():
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--occluders", action="store_true", help="put 1-4 occluders in the scene")
     ap.add_argument("--motion", choices=MOTIONS, help="one smooth motion instead of random poses")
+    ap.add_argument("--gestures", type=float, default=0.0, metavar="RATE",
+                    help="share of the random poses whose arms take a held posture (crossed, "
+                         "behind the back, phone, hands on hips, clasped); 0: the poses of "
+                         "earlier sets")
     ap.add_argument("--rate", type=float, default=10.0, help="frame rate for stamps/motion (Hz)")
     ap.add_argument("--start", type=float, default=1000.0, help="stamp of the first frame (s)")
     ap.add_argument("--absent", type=int, nargs=2, metavar=("FROM", "TO"),
@@ -39,6 +43,10 @@ def main():
     args = ap.parse_args()
     if args.frames < 1 or args.rate <= 0:
         ap.error("--frames must be >= 1 and --rate > 0")
+    if not 0.0 <= args.gestures <= 1.0:
+        ap.error("--gestures must be in [0, 1]")
+    if args.gestures and args.motion:
+        ap.error("--gestures: only for random poses (not with --motion)")
     if args.random_rig is not None and args.random_rig < 1:
         ap.error("--random-rig needs at least 1 camera")
     tune_for_rendering()
@@ -51,7 +59,7 @@ def main():
     world = sample_world(rng, rig, occluders=(1, 4) if args.occluders else 0,
                          person_xy=centre, keep_radius=radius + 0.6)
     poses = (motion_poses(rng, world, args.motion, args.frames, args.rate) if args.motion
-             else random_poses(rng, world, args.frames))
+             else random_poses(rng, world, args.frames, args.gestures))
     renderer = FrameRenderer(world)
     absent = set(range(args.absent[0], args.absent[1] + 1)) if args.absent else set()
     absent_ids = []

@@ -88,6 +88,10 @@ def build_parser():
                    help="show every other (sample, pass) of the synthetic stream mirrored left-right "
                         "(both views: the view of a mirrored world, mirror.py), so the sides are "
                         "learnt from the body; with --reuse 4 each sample is seen twice each way")
+    p.add_argument("--gestures", type=float, default=0.0, metavar="RATE",
+                   help="share of the synthetic poses whose arms take a held posture (crossed, "
+                        "behind the back, phone, hands on hips, clasped: synth/pose.py GESTURES); "
+                        "0: none, the stream of earlier runs")
     p.add_argument("--scale-jitter", type=float, default=0.1,
                    help="crop side x U(1-s, 1+s), rendered by the sampler (no rotation)")
     p.add_argument("--shift-jitter", type=float, default=0.05,
@@ -177,6 +181,10 @@ def check_args(args):
                          "stream is endless: --steps)")
     if args.mirror and args.dataset != "synth":
         raise ValueError("--mirror: only with --dataset synth (the synthetic stream)")
+    if not 0.0 <= args.gestures <= 1.0:
+        raise ValueError(f"--gestures: expected a share in [0, 1], got {args.gestures}")
+    if args.gestures and args.dataset != "synth":
+        raise ValueError("--gestures: only with --dataset synth (the synthetic stream)")
     if args.lr_decay_epochs and not args.epochs:
         raise ValueError("--lr-decay-epochs: needs --epochs (without it the decays are --decay-at "
                          "fractions of --steps)")
@@ -204,7 +212,8 @@ def main(argv=None):
     args.cache_dir = args.cache_dir or os.path.dirname(os.path.abspath(args.out))
     if args.sample_cache is None and args.dataset == "synth":
         args.sample_cache = os.path.join(args.cache_dir, f"samples_seed{args.seed}_{args.image_size}_"
-                                         f"j{args.scale_jitter:g}_{args.shift_jitter:g}")
+                                         f"j{args.scale_jitter:g}_{args.shift_jitter:g}"
+                                         + (f"_g{args.gestures:g}" if args.gestures else ""))
     ckpt_dir = os.path.join(args.out, "checkpoints")
     os.makedirs(ckpt_dir, exist_ok=True)
     torch.set_num_threads(args.threads)

@@ -270,7 +270,8 @@ class PairStream(torch.utils.data.IterableDataset):
                 pass
         cv2.setNumThreads(1)
         sampler = make_sampler(a.seed, a.image_size, scale_jitter=a.scale_jitter,
-                               shift_jitter=a.shift_jitter)
+                               shift_jitter=a.shift_jitter,
+                               gesture_rate=getattr(a, "gestures", 0.0))
         cache = SampleCache(a.sample_cache, sampler)
         supervised = supervised_channels(a.channels, a.supervise_all_channels)
         reuse = getattr(a, "reuse", 1)

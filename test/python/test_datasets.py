@@ -258,6 +258,11 @@ def test_train_on_h36m_and_offline_end_to_end(h36m_root, offline_root, tmp_path)
         train.main(["--dataset", "offline", "--out", out])
     with pytest.raises(ValueError, match="--root, --epochs: only with --dataset h36m or offline"):
         train.main(["--root", offline_root, "--epochs", "1", "--out", out])
+    with pytest.raises(ValueError, match="--gestures: only with --dataset synth"):
+        train.main(["--dataset", "offline", "--root", offline_root, "--gestures", "0.2",
+                    "--out", out])
+    with pytest.raises(ValueError, match="--gestures: expected a share"):
+        train.main(["--gestures", "2", "--out", out])
 
 
 def test_dataset_stream_is_a_function_of_the_step(offline_root):

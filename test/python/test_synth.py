@@ -9,7 +9,8 @@ from transfusion_pose.skeleton import JOINTS, LIMBS, UNION_JOINTS, UNION_TO_H36M
 from transfusion_pose.synth import body as body_mod
 from transfusion_pose.synth.appearance import Material, no_jitter
 from transfusion_pose.synth.dataset import DatasetWriter, read_dataset
-from transfusion_pose.synth.pose import MOTIONS, Motion, neutral_pose, sample_pose
+from transfusion_pose.synth.pose import (GESTURES, MOTIONS, Motion, apply_gesture, neutral_pose,
+                                        sample_pose)
 from transfusion_pose.synth.primitives import Box, Cylinder, Ellipsoid, RoundCone
 from transfusion_pose.synth.render import (LABEL_BODY, LABEL_OBJECT, LABEL_OUTSIDE, crop_grid,
                                            image_grid, render)
@@ -113,6 +114,61 @@ def test_motions_are_smooth_and_walk_moves():
             assert np.linalg.norm(joints[-1, 0, :2] - joints[0, 0, :2]) > 0.5
     with pytest.raises(ValueError, match="kind"):
         Motion("dance", rng)
+
+
+def _wrists_in_body_frame(shape, pose):
+    """Each wrist relative to the root: (towards its own side, forwards, up), metres."""
+    j = body_mod.pose_body(shape, pose.clipped()).joints
+    U = {n: i for i, n in enumerate(UNION_JOINTS)}
+    c, s = np.cos(pose.heading), np.sin(pose.heading)
+    right, forward = np.array([c, s, 0.0]), np.array([-s, c, 0.0])  # heading 0 faces +y
+    out = {}
+    for side, x in (("r", 1.0), ("l", -1.0)):
+        w = j[U[f"{side}wri"]] - j[U["root"]]
+        out[side] = np.array([x * w @ right, w @ forward, w[2]])
+    return out
+
+
+def test_gestures_put_the_wrists_where_they_are_named():
+    rng = np.random.default_rng(4)
+    got = {k: [] for k in GESTURES}
+    for kind in GESTURES:
+        for _ in range(40):
+            pose = neutral_pose(heading=rng.uniform(-np.pi, np.pi))
+            apply_gesture(pose, kind, rng)
+            moved = [s for s in "rl" if f"{s}_elbow" in pose.angles
+                     and pose.angles[f"{s}_elbow"] != neutral_pose().angles[f"{s}_elbow"]]
+            assert moved and (len(moved) == 2 or GESTURES[kind][0] != "both"), kind
+            w = _wrists_in_body_frame(body_mod.sample_shape(rng), pose)
+            got[kind] += [w[s] for s in moved]
+    med = {k: np.median(np.array(v), axis=0) for k, v in got.items()}
+    assert abs(med["crossed"][0]) < 0.08 and med["crossed"][2] > 0.25   # at the midline, chest
+    assert med["clasped"][0] < 0.05 and med["clasped"][1] > 0.1         # in front of the belly
+    assert med["behind_back"][1] < -0.05                                # behind the pelvis
+    assert med["phone"][2] > 0.45                                       # up by the head
+    assert med["hips"][0] > 0.12 and abs(med["hips"][2]) < 0.25         # at the side, hip high
+    with pytest.raises(ValueError, match="kind"):
+        apply_gesture(neutral_pose(), "wave", rng)
+
+
+def test_gesture_rate_zero_is_the_stream_without_gestures():
+    a, b = np.random.default_rng(9), np.random.default_rng(9)
+    for _ in range(20):
+        p, q = sample_pose(a), sample_pose(b, gesture_rate=0.0)
+        assert p.angles == q.angles and p.root_xy == q.root_xy
+    assert a.random() == b.random()  # the same draws: benchmark sets stay byte-identical
+    rng = np.random.default_rng(9)
+
+    def posture(p):  # the gesture whose ranges hold every angle of some arm, or None
+        for kind, (_, ranges) in GESTURES.items():
+            for side in "rl":
+                if all(lo <= p.angle(f"{side}_{n}") <= hi for n, (lo, hi) in ranges.items()):
+                    return kind
+        return None
+    assert all(posture(sample_pose(rng, gesture_rate=1.0)) for _ in range(30))
+    assert sum(posture(sample_pose(rng)) is not None for _ in range(200)) < 10  # rare without
+    with pytest.raises(ValueError, match="gesture_rate"):
+        sample_pose(rng, gesture_rate=1.5)
 
 
 # --- rendering ground truth ---------------------------------------------------------------
@@ -293,6 +349,7 @@ def test_random_rig_properties_and_round_trip(tmp_path):
     (lambda r: PairSampler(0, n_cameras=1), "n_cameras"),
     (lambda r: PairSampler(0, image_size=4), "image_size"),
     (lambda r: PairSampler(0, scale_jitter=1.5), "scale_jitter"),
+    (lambda r: PairSampler(0, gesture_rate=-0.1), "gesture_rate"),
     (lambda r: sample_scene(r, [[0, 0, 1]], n_occluders=-1), "n_occluders"),
     (lambda r: sample_scene(r, [[0, 0, 1]], area_radius=-2), "area_radius"),
     (lambda r: body_mod.sample_shape(r, stature=3.0), "stature"),

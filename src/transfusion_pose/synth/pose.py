@@ -42,6 +42,24 @@ for _s in SIDES:
 ANGLE_NAMES = tuple(ANGLE_LIMITS)
 MOTIONS = ("walk", "reach", "squat", "turn", "sit")
 
+# Arm postures that people hold while doing something else, as ranges (low, high) of each arm's
+# angles, and which arms take them. Independent angles reach them too rarely: on the h36m_s9
+# selection split the session-22 model put 42-46 % of the wrists that were across the body or
+# near the belly more than 150 mm off (12 % of all wrists). sh_rot > 0 turns the forearm towards
+# the body's midline (both sides), elbow > 0 bends it forwards.
+GESTURES = {
+    "crossed": ("both", {"sh_flex": (0.2, 0.7), "sh_abd": (-0.3, 0.1), "sh_rot": (0.9, 1.2),
+                         "elbow": (1.8, 2.4)}),
+    "behind_back": ("both", {"sh_flex": (-0.9, -0.6), "sh_abd": (0.1, 0.5),
+                             "sh_rot": (0.5, 1.2), "elbow": (1.0, 1.9)}),
+    "phone": ("one", {"sh_flex": (0.9, 1.5), "sh_abd": (0.3, 0.9), "sh_rot": (0.3, 1.0),
+                      "elbow": (2.3, 2.5)}),
+    "hips": ("either", {"sh_flex": (-0.3, 0.1), "sh_abd": (0.5, 1.0), "sh_rot": (0.4, 1.1),
+                        "elbow": (1.3, 2.0)}),
+    "clasped": ("both", {"sh_flex": (0.1, 0.6), "sh_abd": (-0.1, 0.2), "sh_rot": (0.7, 1.2),
+                         "elbow": (1.0, 1.7)}),
+}
+
 
 @dataclass
 class Pose:
@@ -93,9 +111,29 @@ def sample_position(rng, centre=(0.0, 0.0), area_radius=1.5):
     return (centre[0] + r * np.cos(a), centre[1] + r * np.sin(a))
 
 
-def sample_pose(rng, centre=(0.0, 0.0), area_radius=1.5):
+def apply_gesture(pose, kind, rng):
+    """Put the arms of `pose` (in place) into the GESTURES posture `kind`: "one" is one random
+    arm, "either" one or both, with a random wrist angle each."""
+    if kind not in GESTURES:
+        raise ValueError(f"apply_gesture: kind must be one of {tuple(GESTURES)}, got {kind!r}")
+    arms, ranges = GESTURES[kind]
+    sides = list(SIDES)
+    if arms == "one" or (arms == "either" and rng.random() < 0.5):
+        sides = [SIDES[rng.integers(2)]]
+    for side in sides:
+        for name, (low, high) in ranges.items():
+            pose.angles[f"{side}_{name}"] = rng.uniform(low, high)
+        pose.angles[f"{side}_wrist"] = rng.uniform(*ANGLE_LIMITS[f"{side}_wrist"][:2])
+    return pose
+
+
+def sample_pose(rng, centre=(0.0, 0.0), area_radius=1.5, gesture_rate=0.0):
     """One random pose anywhere in the capture area: half the time a frame of a random motion
-    (natural, coordinated), half the time independent angles (covers rarer configurations)."""
+    (natural, coordinated), half the time independent angles (covers rarer configurations).
+    With probability gesture_rate the arms then take a random GESTURES posture; at 0 the random
+    stream is the one without gestures (the benchmark sets stay as they were)."""
+    if not 0.0 <= gesture_rate <= 1.0:
+        raise ValueError(f"sample_pose: gesture_rate must be in [0, 1], got {gesture_rate}")
     root = sample_position(rng, centre, area_radius)
     heading = rng.uniform(-np.pi, np.pi)
     if rng.random() < 0.5:
@@ -107,6 +145,8 @@ def sample_pose(rng, centre=(0.0, 0.0), area_radius=1.5):
     else:
         pose = Pose(random_angles(rng, wildness=rng.uniform(0.2, 1.0)), root, heading)
     pose.lift = rng.uniform(0.0, 0.01) if rng.random() < 0.9 else rng.uniform(0.0, 0.15)
+    if gesture_rate > 0 and rng.random() < gesture_rate:
+        apply_gesture(pose, tuple(GESTURES)[rng.integers(len(GESTURES))], rng)
     return pose.clipped()
 
 

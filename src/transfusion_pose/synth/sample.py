@@ -161,12 +161,14 @@ class PairSampler:
     rig: a fixed Rig (e.g. rig.load_rig(...)) or None for a random rig per sample;
     n_cameras: camera count of random rigs (None = 2..8); occluders: int or (low, high);
     scale_jitter / shift_jitter: crop side x U(1 - s, 1 + s), centre + U(-t, t) * side;
+    gesture_rate: share of poses whose arms take a held posture (pose.GESTURES);
     bank_entries: textures kept per kind (walls, floors, cloth), each a function of the seed.
     For speed call runtime.tune_for_rendering() in the process that samples.
     """
 
     def __init__(self, seed, image_size=128, rig=None, n_cameras=None, occluders=(0, 4),
-                 scale_jitter=0.1, shift_jitter=0.05, length=None, bank_entries=48):
+                 scale_jitter=0.1, shift_jitter=0.05, length=None, bank_entries=48,
+                 gesture_rate=0.0):
         if image_size < 16:
             raise ValueError(f"PairSampler: image_size must be >= 16, got {image_size}")
         if rig is not None and not rig.pairs:
@@ -174,12 +176,14 @@ class PairSampler:
         if not (0 <= scale_jitter < 1) or shift_jitter < 0:
             raise ValueError(f"PairSampler: scale_jitter must be in [0, 1) and shift_jitter "
                              f">= 0, got {scale_jitter}, {shift_jitter}")
+        if not 0.0 <= gesture_rate <= 1.0:
+            raise ValueError(f"PairSampler: gesture_rate must be in [0, 1], got {gesture_rate}")
         if n_cameras is not None and n_cameras < 2:
             raise ValueError(f"PairSampler: n_cameras must be >= 2 for pairs, got {n_cameras}")
         self.seed, self.size, self.rig = int(seed), int(image_size), rig
         self.n_cameras, self.occluders = n_cameras, occluders
         self.scale_jitter, self.shift_jitter = scale_jitter, shift_jitter
-        self.length = length
+        self.length, self.gesture_rate = length, float(gesture_rate)
         self.bank = scene_bank(self.seed, bank_entries)
 
     def __len__(self):
@@ -211,7 +215,7 @@ class PairSampler:
                 a, b = b, a
             cams = [rig.camera(a).model, rig.camera(b).model]
             for _ in range(20):
-                pose = sample_pose(rng, centre, radius)
+                pose = sample_pose(rng, centre, radius, self.gesture_rate)
                 root = np.array([pose.root_xy[0], pose.root_xy[1], 0.9])
                 if all(c.depth(root[None])[0] > 0.8 and c.in_image(c.project(root[None]), 0)[0]
                        for c in cams):
@@ -243,5 +247,6 @@ def motion_poses(rng, world, kind, n_frames, rate):
     return [motion.pose(i / rate) for i in range(n_frames)]
 
 
-def random_poses(rng, world, n_frames):
-    return [sample_pose(rng, world.centre, world.area_radius) for _ in range(n_frames)]
+def random_poses(rng, world, n_frames, gesture_rate=0.0):
+    return [sample_pose(rng, world.centre, world.area_radius, gesture_rate)
+            for _ in range(n_frames)]
