@@ -34,12 +34,12 @@ import shutil
 import sys
 import time
 
-from transfusion_pose.evaluate import BENCHMARKS
+from transfusion_pose.evaluate import DEFAULT_BENCHMARKS
 from transfusion_pose.export import read_metadata
 
 MARGIN_MM = 1.0
 LEDGER = "scores.csv"
-KINDS = sorted(BENCHMARKS)  # h36m_s9, synth_seen, synth_unseen
+KINDS = sorted(DEFAULT_BENCHMARKS)  # h36m_s9, synth_seen, synth_unseen
 METRICS = (("mpjpe", "mpjpe_mm"), ("hidden", "mpjpe_hidden_joints_mm"), ("jdr", "jdr"),
            ("collapse", "lr_collapse"))
 FIELDS = (["label", "kind", "step", "split", "decoding", "mean"]

@@ -7,6 +7,9 @@ dataset folders (one world = rig, room, occluders, person per folder) of --frame
   synth_seen    4-camera rigs of training samples (train seed 0), with new rooms/people/poses:
                 the reference for how much accuracy unseen rigs cost
   h36m_s9       the Human3.6M S9 rig (config/rigs/h36m_s9.yaml) with synthetic bodies, occluders
+  gestures_h36m the same rig, every pose's arms in a held posture (crossed, behind the back,
+                phone, hands on hips, clasped; synth/pose.py GESTURES); opt-in (--benchmarks),
+                not one of the DEFAULT_BENCHMARKS that the checkpoint rule averages
 --split selection gives other worlds of the same three kinds (folders NAME_selection; 12 worlds
 per kind by default, the test split 4): choose a checkpoint there, then report it on the default
 test split, whose numbers the choice did not see.
@@ -50,7 +53,12 @@ BENCHMARKS = {
     "synth_seen": dict(seed=BENCHMARK_SEED_BASE + 2000, rig=TRAINING_RIG, cameras=4),
     "h36m_s9": dict(seed=BENCHMARK_SEED_BASE + 1000,
                     rig=os.path.join(REPO, "config", "rigs", "h36m_s9.yaml"), cameras=4),
+    "gestures_h36m": dict(seed=BENCHMARK_SEED_BASE + 3000,
+                          rig=os.path.join(REPO, "config", "rigs", "h36m_s9.yaml"), cameras=4,
+                          gestures=1.0),
 }
+# What evaluate.py runs without --benchmarks, and the three whose mean chooses the checkpoint.
+DEFAULT_BENCHMARKS = ("h36m_s9", "synth_seen", "synth_unseen")
 # Two splits of each benchmark, never the same worlds: "selection" chooses between checkpoints,
 # "test" reports the chosen one (choosing on the reported sets would bias it low). A split shifts
 # the world seeds (and synth_seen's training-rig index) by its offsets; parts must stay below
@@ -287,6 +295,8 @@ def ensure_benchmark(name, root, parts, frames, regenerate=False, split="test"):
             rig = training_rig_file(rig_index, spec["cameras"],
                                     os.path.join(root, folder, f"rig_part{k}.yaml"))
         cmd += ["--rig", rig] if rig else ["--random-rig", str(spec["cameras"])]
+        if spec.get("gestures"):
+            cmd += ["--gestures", f"{spec['gestures']:g}"]
         print("+ " + " ".join(cmd), flush=True)
         subprocess.run(cmd, check=True)
     return dirs
@@ -476,7 +486,8 @@ def build_parser():
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--models", nargs="+", required=True, help="exported TorchScript models")
     p.add_argument("--labels", nargs="*", default=None, help="table labels (default: file names)")
-    p.add_argument("--benchmarks", nargs="+", choices=sorted(BENCHMARKS), default=sorted(BENCHMARKS))
+    p.add_argument("--benchmarks", nargs="+", choices=sorted(BENCHMARKS),
+                   default=list(DEFAULT_BENCHMARKS))
     p.add_argument("--bench-dir", default=os.path.join(REPO, "runs", "benchmarks"),
                    help="where benchmark sets are generated / reused")
     p.add_argument("--split", choices=sorted(SPLITS), default="test",

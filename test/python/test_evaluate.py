@@ -2,7 +2,8 @@
 are new, and no two benchmarks or splits share a world."""
 import pytest
 
-from transfusion_pose.evaluate import BENCHMARKS, MAX_PARTS, SPLITS, benchmark_worlds, split_parts
+from transfusion_pose.evaluate import (BENCHMARKS, DEFAULT_BENCHMARKS, MAX_PARTS, SPLITS,
+                                       benchmark_worlds, split_parts)
 from transfusion_pose.train_data import BENCHMARK_SEED_BASE
 
 
@@ -12,6 +13,11 @@ def test_the_test_split_keeps_the_reported_worlds():
     assert benchmark_worlds("h36m_s9", "test", 1) == [("h36m_s9", BENCHMARK_SEED_BASE + 1000, None)]
     assert benchmark_worlds("synth_seen", "test", 2) == [
         ("synth_seen", BENCHMARK_SEED_BASE + 2000, 0), ("synth_seen", BENCHMARK_SEED_BASE + 2001, 1)]
+    assert benchmark_worlds("gestures_h36m", "test", 1) == [
+        ("gestures_h36m", BENCHMARK_SEED_BASE + 3000, None)]
+    # the checkpoint rule's mean stays over the three benchmarks of the card; gestures is opt-in
+    assert DEFAULT_BENCHMARKS == ("h36m_s9", "synth_seen", "synth_unseen")
+    assert BENCHMARKS["gestures_h36m"]["gestures"] == 1.0
 
 
 def test_no_two_benchmarks_or_splits_share_a_world():
