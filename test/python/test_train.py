@@ -555,3 +555,16 @@ def test_a_stopped_run_with_a_data_worker_exits(tmp_path):
     ckpts = checkpoints.checkpoint_paths(str(out / "checkpoints"))
     assert ckpts and checkpoints.load_checkpoint(ckpts[-1])["step"] >= 2
     assert (out / "model_latest.pt").is_file()
+
+
+def test_the_stream_draws_gesture_poses_when_asked():
+    from types import SimpleNamespace
+    args = SimpleNamespace(seed=3, image_size=32, scale_jitter=0.0, shift_jitter=0.0,
+                           sample_cache="", channels=20, supervise_all_channels=False, reuse=1,
+                           batch_size=1, mirror=False, gpe_frame="pair", gestures=0.0)
+    plain = next(iter(train_data.PairStream(args, 0)))
+    again = next(iter(train_data.PairStream(args, 0)))
+    args.gestures = 1.0
+    gestures = next(iter(train_data.PairStream(args, 0)))
+    assert torch.equal(plain["joints_crop"], again["joints_crop"])  # a function of the step
+    assert not torch.allclose(plain["joints_crop"], gestures["joints_crop"])
