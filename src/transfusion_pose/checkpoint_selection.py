@@ -292,8 +292,9 @@ def report(args):
     return 0
 
 
-CURVE_FIELDS = (["run", "stage", "pairs_k"] + [f"{b}_{m}" for m in ("mpjpe", "collapse", "jdr")
-                                                 for b in KINDS] + ["val_pck"])
+CURVE_METRICS = ("mpjpe", "collapse", "jdr")  # the curve's columns per kind, in its order
+CURVE_FIELDS = (["run", "stage", "pairs_k"] + [f"{b}_{m}" for m in CURVE_METRICS for b in KINDS]
+                + ["val_pck"])
 
 
 def curve_rows(rows, run, name, stage, pairs_k, pairs_per_step, tag=None):
@@ -310,7 +311,7 @@ def curve_rows(rows, run, name, stage, pairs_k, pairs_per_step, tag=None):
                "pairs_k": f"{pairs_k + pairs_per_step * r['step'] / 1000:g}",
                "val_pck": f"{val['val_pck']:.3f}" if "val_pck" in val else ""}
         for b in KINDS:
-            for m in ("mpjpe", "collapse", "jdr"):
+            for m in CURVE_METRICS:
                 row[f"{b}_{m}"] = f"{float(r[f'{b}_{m}']):.1f}"
         out.append(row)
     return out

@@ -36,6 +36,16 @@ def rays(all_rays):
     return np.round(all_rays[TOKENS].astype(float), 7).tolist()  # float32 rays: 7 digits
 
 
+def crop_entry(cam, kind, c, M):
+    pair_rays = crop_rays(cam, c, STRIDE, "pair", M)
+    return {"kind": kind, "center": c.center.tolist(), "side": float(c.side),
+            "affine": np.asarray(c.affine()).tolist(),
+            "rays_world": rays(crop_rays(cam, c, STRIDE)),
+            "rays_pair": rays(pair_rays),
+            # the rays of the crop mirrored left-right (the flip test's second pass)
+            "rays_pair_mirrored": rays(mirror_token_rays(pair_rays, SIZE // STRIDE))}
+
+
 def case(rig_path, pair, root):
     rig = load_rig(os.path.join(REPO, rig_path))
     a, b = rig.camera(pair[0]).model, rig.camera(pair[1]).model
@@ -50,14 +60,7 @@ def case(rig_path, pair, root):
         pixels = rng.uniform([0, 0], [cam.width, cam.height], size=(6, 2))
         views.append({
             "camera": cam.name,
-            "crops": [{"kind": kind, "center": c.center.tolist(), "side": float(c.side),
-                       "affine": np.asarray(c.affine()).tolist(),
-                       "rays_world": rays(crop_rays(cam, c, STRIDE)),
-                       "rays_pair": rays(crop_rays(cam, c, STRIDE, "pair", M)),
-                       # the rays of the crop mirrored left-right (the flip test's second pass)
-                       "rays_pair_mirrored": rays(mirror_token_rays(
-                           crop_rays(cam, c, STRIDE, "pair", M), SIZE // STRIDE))}
-                      for kind, c in crops],
+            "crops": [crop_entry(cam, kind, c, M) for kind, c in crops],
             "world_points": world.tolist(),
             "projected": cam.project(world).tolist(),
             "pinhole": cam.project_pinhole(world).tolist(),
