@@ -11,7 +11,8 @@ about 25 MB to the git history.
           an export overwritten before the watch copied it is made again from the run's
           checkpoint of its step;
           --test-every N also scores the test split (defaults and the official decoding) at
-          multiples of N, for the card
+          multiples of N, for the card; --extra-benchmarks scores other benchmarks (e.g.
+          gestures_h36m) on their test split for the record, never for the rule
   score   the same for given models (weight averages, the shipped file)
   report  the ranking, the rule's verdict against --shipped, card table rows and a plot
   curve-rows
@@ -19,7 +20,8 @@ about 25 MB to the git history.
           official decoding from the ledger, val PCK from the run's val.csv
 
 The ledger (--exports/scores.csv) has one row per (model file, split, decoding); a model file is
-known by its MD5, so a copy or a rename is not scored twice. Evaluations take a lock in
+known by its MD5, so a copy or a rename is not scored twice. The extra benchmarks have their own
+ledger (--exports/extras.csv), one row per (model file, benchmark, split), with the wrists' error. Evaluations take a lock in
 --exports, so a `score` beside a `watch` waits instead of sharing the cores with it.
 """
 import argparse
@@ -34,8 +36,9 @@ import shutil
 import sys
 import time
 
-from transfusion_pose.evaluate import DEFAULT_BENCHMARKS
+from transfusion_pose.evaluate import BENCHMARKS, DEFAULT_BENCHMARKS, GROSS_ERROR_MM as GROSS_MM
 from transfusion_pose.export import read_metadata
+from transfusion_pose.skeleton import JOINTS
 
 MARGIN_MM = 1.0
 LEDGER = "scores.csv"
@@ -44,6 +47,13 @@ METRICS = (("mpjpe", "mpjpe_mm"), ("hidden", "mpjpe_hidden_joints_mm"), ("jdr", 
            ("collapse", "lr_collapse"))
 FIELDS = (["label", "kind", "step", "split", "decoding", "mean"]
           + [f"{b}_{m}" for b in KINDS for m, _ in METRICS] + ["md5", "model", "scored_utc"])
+EXTRAS = "extras.csv"
+# An extra benchmark's row: the metrics above, the share of joints > 150 mm, the wrists (the tail
+# the postures were added for, MODEL_CARD.md session 23).
+WRISTS = ("lwri", "rwri")
+EXTRA_FIELDS = (["label", "kind", "step", "benchmark", "split", "decoding"]
+                + [m for m, _ in METRICS] + ["gross"] + [f"{j}_mpjpe" for j in WRISTS]
+                + ["md5", "model", "scored_utc"])
 # evaluate.py flags of each decoding: the nodelets' defaults, and the official code's.
 DECODINGS = {"defaults": [], "official": ["--no-subpixel", "--no-left-right-check",
                                           "--max-bone-ratio", "0"]}
@@ -143,11 +153,14 @@ class ScoringLock:
         self.f.close()
 
 
-def evaluate_model(model, label, split, decoding, out, args):
-    """Run evaluate.py (the C++ offline_pipeline, GT-root crops) on one model -> results dict."""
+def evaluate_model(model, label, split, decoding, out, args, benchmarks=None):
+    """Run evaluate.py (the C++ offline_pipeline, GT-root crops) on one model -> results dict;
+    `benchmarks` None: its default three."""
     from transfusion_pose import evaluate
     argv = ["--models", model, "--labels", label, "--split", split, "--reuse", "--out", out,
             "--threads", str(args.threads)] + DECODINGS[decoding]
+    if benchmarks:
+        argv += ["--benchmarks", *benchmarks]
     if args.bench_dir:
         argv += ["--bench-dir", args.bench_dir]
     evaluate.main(argv)
@@ -172,6 +185,61 @@ def score(model, label, split, decoding, args, evaluate_fn=evaluate_model):
     print(f"{label}: {split} ({decoding}) " + " / ".join(f"{row[f'{b}_mpjpe']:.1f}" for b in KINDS)
           + f" mm, mean {row['mean']:.2f}", flush=True)
     return row
+
+
+def extra_row_from_results(results, label, benchmark):
+    """An extras.csv row's metrics from evaluate.py's results.json for `label` on `benchmark`."""
+    m = results["results"][benchmark][label]
+    row = {name: round(100 * m[key], 2) if name in ("jdr", "collapse") else round(m[key], 3)
+           for name, key in METRICS}
+    row["gross"] = round(100 * m["gross_joints"], 2)
+    for j in WRISTS:
+        row[f"{j}_mpjpe"] = round(m["mpjpe_per_joint_mm"][JOINTS.index(j)], 3)
+    return row
+
+
+def read_extras(exports):
+    path = os.path.join(exports, EXTRAS)
+    if not os.path.isfile(path):
+        return []
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        r["step"] = int(r["step"]) if r["step"] else None
+    return rows
+
+
+def score_extra(model, label, benchmark, split, args, evaluate_fn=evaluate_model):
+    """Score `model` on one extra benchmark (defaults) unless extras.csv has its file there."""
+    digest = md5_of(model)
+    for r in read_extras(args.exports):
+        if r["md5"] == digest and r["benchmark"] == benchmark and r["split"] == split:
+            return r
+    kind, step = model_kind_and_step(read_metadata(model))
+    out = os.path.join(args.eval_dir, f"{benchmark}_{split}_{label}")
+    with ScoringLock(args.exports):
+        results = evaluate_fn(model, label, split, "defaults", out, args, benchmarks=[benchmark])
+    row = {"label": label, "kind": kind, "step": step, "benchmark": benchmark, "split": split,
+           "decoding": "defaults", "md5": digest, "model": model,
+           **extra_row_from_results(results, label, benchmark),
+           "scored_utc": datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ")}
+    path = os.path.join(args.exports, EXTRAS)
+    new = not os.path.isfile(path)
+    with open(path, "a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=EXTRA_FIELDS)
+        if new:
+            writer.writeheader()
+        writer.writerow({k: row.get(k, "") for k in EXTRA_FIELDS})
+    print(f"{label}: {benchmark} {split} (defaults) {row['mpjpe']:.1f} mm, wrists "
+          + " / ".join(f"{row[f'{j}_mpjpe']:.0f}" for j in WRISTS) + " mm", flush=True)
+    return row
+
+
+def extra_card_row(row):
+    """| label | MPJPE / hidden joints mm / JDR % / L/R collapse % | joints > 150 mm % | wrists mm |"""
+    metrics = " / ".join(f"{float(row[m]):.1f}" for m, _ in METRICS)
+    wrists = " / ".join(f"{float(row[f'{j}_mpjpe']):.0f}" for j in WRISTS)
+    return f"| {row['label']} | {metrics} | {float(row['gross']):.1f} | {wrists} |"
 
 
 def export_path(exports, tag, step):
@@ -244,6 +312,8 @@ def watch(args, evaluate_fn=evaluate_model, polls=None):
     seen, n = set(), 0
     if args.shipped and os.path.isfile(args.shipped):  # the rule's reference, once per file
         score(args.shipped, "shipped", "selection", "defaults", args, evaluate_fn)
+        for benchmark in args.extra_benchmarks:
+            score_extra(args.shipped, "shipped", benchmark, "test", args, evaluate_fn)
     while polls is None or n < polls:
         n += 1
         got = new_exports(args.run, args.exports, args.tag, args.every, seen)
@@ -253,6 +323,8 @@ def watch(args, evaluate_fn=evaluate_model, polls=None):
             if args.test_every and step % args.test_every == 0:
                 for decoding in DECODINGS:
                     score(path, label, "test", decoding, args, evaluate_fn)
+            for benchmark in args.extra_benchmarks:
+                score_extra(path, label, benchmark, "test", args, evaluate_fn)
         if got:
             report(args)
         elif polls is None or n < polls:
@@ -276,6 +348,13 @@ def report(args):
             print(f"test split, {decoding}:")
             for r in sorted(test, key=lambda r: (r["step"] is None, r["step"] or 0, r["label"])):
                 print(card_row(r))
+    extras = read_extras(args.exports)
+    for benchmark in sorted({r["benchmark"] for r in extras}):
+        print(f"{benchmark}, test split, defaults, not in the rule (MPJPE / hidden joints mm / "
+              f"JDR % / L/R collapse % | joints > {GROSS_MM:g} mm % | wrists mm):")
+        for r in sorted((r for r in extras if r["benchmark"] == benchmark),
+                        key=lambda r: (r["step"] is None, r["step"] or 0, r["label"])):
+            print(extra_card_row(r))
     if best is None:
         print("no candidate scored yet")
     elif shipped is None:
@@ -344,6 +423,12 @@ def build_parser():
     p.add_argument("--bench-dir", default=None, help="evaluate.py --bench-dir (default: its own)")
     p.add_argument("--threads", type=int, default=1, help="inference threads (beside a training run: 1)")
     sub = p.add_subparsers(dest="command", required=True)
+
+    def add_extras(parser):
+        parser.add_argument("--extra-benchmarks", nargs="+", default=[],
+                            choices=sorted(set(BENCHMARKS) - set(KINDS)),
+                            help="also these benchmarks' test split (defaults) into extras.csv, "
+                            "for the record; the rule never reads them")
     w = sub.add_parser("watch", help="score each export of a run as it comes")
     w.add_argument("--run", required=True, help="the training run's --out folder")
     w.add_argument("--tag", required=True, help="file and label prefix of this session's exports")
@@ -351,10 +436,12 @@ def build_parser():
     w.add_argument("--test-every", type=int, default=1000,
                    help="also the test split at multiples of this step (0: never)")
     w.add_argument("--poll", type=float, default=60.0, help="seconds between looks at the run")
+    add_extras(w)
     s = sub.add_parser("score", help="score given models on the selection split")
     s.add_argument("--models", nargs="+", required=True)
     s.add_argument("--labels", nargs="+", default=None, help="default: the file names")
     s.add_argument("--test", action="store_true", help="also the test split, both decodings")
+    add_extras(s)
     sub.add_parser("report", help="the ranking, the rule's verdict, card rows and the plot")
     c = sub.add_parser("curve-rows", help="docs/long_run_curve.csv rows of a chain's exports")
     c.add_argument("--run", default=None, help="the training run's --out folder (val_pck from its "
@@ -410,6 +497,8 @@ def main(argv=None):
             if args.test:
                 for decoding in DECODINGS:
                     score(model, label, "test", decoding, args)
+            for benchmark in args.extra_benchmarks:
+                score_extra(model, label, benchmark, "test", args)
     return report(args)
 
 

@@ -5,6 +5,12 @@ Each supervised joint gets an unnormalised Gaussian (peak 1, sigma 2 heatmap px)
 rounding, so training agrees with the plain-argmax decoder (heatmap index i <-> crop pixel
 stride*i). Joints outside the crop, and channels that are not supervised, get weight 0 and an
 all-zero map.
+
+`unbiased=True` centres each Gaussian at the joint's exact heatmap position x/stride instead
+(DARK's unbiased encoding, Zhang et al., CVPR 2020), in the same window. The rounding puts the
+target up to half a cell (2 crop px) off the joint, and the network learns that bias: on the
+validation pairs the rounding alone is 1.55 px mean, about the sub-cell decoder's 1.6 px median
+error (MODEL_CARD.md, session 24). The log-parabola decoder is exact for such a Gaussian.
 """
 import numpy as np
 
@@ -39,12 +45,13 @@ def supervised_channels(channels=len(UNION_JOINTS), include_unsupervised_union=F
 
 
 def heatmap_targets(joints_crop, image_size, stride=HEATMAP_STRIDE, sigma=HEATMAP_SIGMA,
-                    supervised=None, joint_weight=None):
+                    supervised=None, joint_weight=None, unbiased=False):
     """Targets for one view.
 
     joints_crop: (C,2) joint positions in crop pixels (the channel order of the network).
     supervised: optional (C,) bool mask (default all); joint_weight: optional (C,) extra weight
-    (e.g. 0 to drop a joint). Returns (target [C, S, S] float32, weight [C] float32), S =
+    (e.g. 0 to drop a joint); unbiased: the Gaussian at x/stride, not at its rounded cell (the
+    module's docstring). Returns (target [C, S, S] float32, weight [C] float32), S =
     image_size // stride. A joint gets weight 0 if it lies outside the crop (x or y < 0 or >=
     image_size, official rule) or its window misses the heatmap entirely.
     """
@@ -86,5 +93,10 @@ def heatmap_targets(joints_crop, image_size, stride=HEATMAP_STRIDE, sigma=HEATMA
             continue
         hx0, hx1 = max(0, x0), min(size, x1)
         hy0, hy1 = max(0, y0), min(size, y1)
-        target[c, hy0:hy1, hx0:hx1] = window[hy0 - y0:hy1 - y0, hx0 - x0:hx1 - x0]
+        if unbiased:
+            gx = np.exp(-(np.arange(hx0, hx1) - joints[c, 0] / stride) ** 2 / (2 * sigma ** 2))
+            gy = np.exp(-(np.arange(hy0, hy1) - joints[c, 1] / stride) ** 2 / (2 * sigma ** 2))
+            target[c, hy0:hy1, hx0:hx1] = (gy[:, None] * gx[None, :]).astype(np.float32)
+        else:
+            target[c, hy0:hy1, hx0:hx1] = window[hy0 - y0:hy1 - y0, hx0 - x0:hx1 - x0]
     return target, weight

@@ -92,6 +92,10 @@ def build_parser():
                    help="share of the synthetic poses whose arms take a held posture (crossed, "
                         "behind the back, phone, hands on hips, clasped: synth/pose.py GESTURES); "
                         "0: none, the stream of earlier runs")
+    p.add_argument("--unbiased-targets", action="store_true",
+                   help="centre each heatmap target's Gaussian at the joint's sub-cell position "
+                        "(DARK), not at its rounded cell as the official code does (targets.py); "
+                        "the validation pairs keep the official targets")
     p.add_argument("--scale-jitter", type=float, default=0.1,
                    help="crop side x U(1-s, 1+s), rendered by the sampler (no rotation)")
     p.add_argument("--shift-jitter", type=float, default=0.05,

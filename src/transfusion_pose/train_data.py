@@ -63,7 +63,7 @@ def sample_views(sample):
     return out
 
 
-def make_example(views, image_size, gpe_frame, supervised):
+def make_example(views, image_size, gpe_frame, supervised, unbiased_targets=False):
     """PairExample from two views (crop jitter is the sampler's: it renders the jittered crop
     itself, so no black borders appear). A view may carry `joint_weight` [C] (a data set's
     joints_vis, the official target weight); synthetic views supervise every joint in the crop."""
@@ -89,7 +89,7 @@ def make_example(views, image_size, gpe_frame, supervised):
     for v, crop in zip(views, crops):
         jc = crop.to_crop(v["joints_image"])
         t, w = heatmap_targets(jc, image_size, supervised=supervised,
-                               joint_weight=v.get("joint_weight"))
+                               joint_weight=v.get("joint_weight"), unbiased=unbiased_targets)
         targets.append(t)
         weights.append(w)
         joints_crop.append(jc.astype(np.float32))
@@ -275,6 +275,7 @@ class PairStream(torch.utils.data.IterableDataset):
         cache = SampleCache(a.sample_cache, sampler)
         supervised = supervised_channels(a.channels, a.supervise_all_channels)
         reuse = getattr(a, "reuse", 1)
+        unbiased = getattr(a, "unbiased_targets", False)
         step = self.start_step + wid
         while True:
             batch = []
@@ -282,7 +283,7 @@ class PairStream(torch.utils.data.IterableDataset):
                 index, pass_ = reuse_schedule(step * a.batch_size + k, reuse, REUSE_BLOCK)
                 mirrored = a.mirror and is_mirrored(index, pass_)
                 batch.append(make_example(sample_views(reused_sample(cache, index, pass_, mirrored)),
-                                          a.image_size, a.gpe_frame, supervised))
+                                          a.image_size, a.gpe_frame, supervised, unbiased))
             yield collate(batch)
             step += nworkers
 
@@ -377,7 +378,8 @@ class DatasetStream(torch.utils.data.IterableDataset):
         step = self.start_step + wid
         while True:
             yield collate([make_example(self.dataset.views(self.item(step * a.batch_size + k)),
-                                        a.image_size, a.gpe_frame, supervised)
+                                        a.image_size, a.gpe_frame, supervised,
+                                        getattr(a, "unbiased_targets", False))
                            for k in range(a.batch_size)])
             step += nworkers
 

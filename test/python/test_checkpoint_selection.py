@@ -12,6 +12,7 @@ from transfusion_pose import checkpoint_selection as cs
 from transfusion_pose.evaluate import model_image_size
 from transfusion_pose.export import export_torchscript, read_metadata
 from transfusion_pose.model import TransFusion, TransFusionConfig, randomize_weights
+from transfusion_pose.skeleton import JOINTS
 
 CFG = TransFusionConfig(image_size=64)
 
@@ -214,3 +215,47 @@ def test_curve_rows_come_from_the_official_test_scores(tmp_path, capsys):
     (tmp_path / "other.csv").write_text("run,stage\n")
     with pytest.raises(ValueError, match="other.csv: expected the header"):
         cs.main(argv + ["--append", str(tmp_path / "other.csv")])
+
+
+def test_extra_benchmarks_are_recorded_beside_the_rule(tmp_path, capsys):
+    run, exports = tmp_path / "run", tmp_path / "exports"
+    run.mkdir()
+    exports.mkdir()
+    shipped = tmp_path / "shipped.pt"
+    export(shipped, 16000, seed=9)
+    export(run / "model_latest.pt", 500)
+    calls = []
+    wrist = {j: i for i, j in enumerate(JOINTS) if j in cs.WRISTS}
+
+    def fake_evaluate(model, label, split, decoding, out, args, benchmarks=None):
+        calls.append((label, split, tuple(benchmarks or ())))
+        if not benchmarks:  # the rule's three: the candidate no better than the shipped model
+            return results_for(label, {b: 50.0 for b in cs.KINDS})
+        per_joint = [40.0] * len(JOINTS)
+        per_joint[wrist["lwri"]], per_joint[wrist["rwri"]] = 130.4, 141.6
+        m = {"mpjpe_mm": 52.3 if label == "t_500" else 63.6, "mpjpe_hidden_joints_mm": 80.0,
+             "jdr": 0.5, "lr_collapse": 0.002, "gross_joints": 0.061,
+             "mpjpe_per_joint_mm": per_joint}
+        return {"results": {"gestures_h36m": {label: m}}}
+
+    args = cs.build_parser().parse_args(
+        ["--exports", str(exports), "--shipped", str(shipped), "--eval-dir", str(tmp_path / "eval"),
+         "watch", "--run", str(run), "--tag", "t", "--poll", "0", "--test-every", "0",
+         "--extra-benchmarks", "gestures_h36m"])
+    cs.watch(args, fake_evaluate, polls=1)
+    assert calls == [("shipped", "selection", ()), ("shipped", "test", ("gestures_h36m",)),
+                     ("t_500", "selection", ()), ("t_500", "test", ("gestures_h36m",))]
+    extras = cs.read_extras(str(exports))
+    assert [(r["label"], r["step"], r["benchmark"]) for r in extras] == [
+        ("shipped", 16000, "gestures_h36m"), ("t_500", 500, "gestures_h36m")]
+    assert float(extras[1]["rwri_mpjpe"]) == pytest.approx(141.6)
+    assert float(extras[1]["gross"]) == pytest.approx(6.1)
+    out = capsys.readouterr().out
+    assert "| t_500 | 52.3 / 80.0 / 50.0 / 0.2 | 6.1 | 130 / 142 |" in out
+    assert "keep the shipped model" in out  # the extras never enter the rule
+    assert len(cs.read_ledger(str(exports))) == 2
+    cs.watch(args, fake_evaluate, polls=1)  # a restarted watch scores nothing twice
+    assert len(calls) == 4
+    with pytest.raises(SystemExit):  # a rule benchmark is not an extra one
+        cs.build_parser().parse_args(["score", "--models", "m.pt", "--extra-benchmarks",
+                                       "h36m_s9"])

@@ -77,6 +77,31 @@ def test_weights_zero_outside_crop_and_unsupervised():
     assert supervised_channels(20, include_unsupervised_union=True).all()
 
 
+@pytest.mark.parametrize("x,y", [(50.0, 70.0), (49.9, 70.1), (51.9, 65.99), (2.0, 125.9)])
+def test_unbiased_target_is_centred_at_the_joint(x, y):
+    """--unbiased-targets: the Gaussian sits at (x, y) / stride itself, in the official window,
+    so the package's sub-cell decoder (a log-parabola per axis) reads the joint back exactly."""
+    from transfusion_pose.heatmap_decoding import _refine, heatmap_argmax
+    joints = np.full((20, 2), 64.0)
+    joints[3] = (x, y)
+    official, w0 = heatmap_targets(joints, 128)
+    target, weight = heatmap_targets(joints, 128, unbiased=True)
+    assert np.array_equal(weight, w0)
+    assert np.array_equal(target != 0, official != 0)  # the same 13x13 window, clipped alike
+    cx, cy = int(x / 4 + 0.5), int(y / 4 + 0.5)
+    assert target[3, cy, cx] == pytest.approx(
+        np.exp(-((cx - x / 4) ** 2 + (cy - y / 4) ** 2) / 8), rel=1e-5)
+    xy, _ = heatmap_argmax(target[3])  # the nearest cell (on a tie the first)
+    assert np.all(np.abs(xy - (x / 4, y / 4)) <= 0.5)
+    px, py = int(xy[0]), int(xy[1])
+    if 0 < px < 31 and 0 < py < 31:  # the decoder refines only between two neighbours
+        dx, dy = _refine(target[3], px, py)
+        assert 4 * (px + dx) == pytest.approx(x, abs=1e-3)
+        assert 4 * (py + dy) == pytest.approx(y, abs=1e-3)
+    # on a cell centre the two encodings agree
+    assert np.allclose(target[0], official[0])
+
+
 def test_targets_bad_input():
     with pytest.raises(ValueError, match="joints_crop"):
         heatmap_targets(np.zeros((20, 3)), 128)
@@ -568,3 +593,21 @@ def test_the_stream_draws_gesture_poses_when_asked():
     gestures = next(iter(train_data.PairStream(args, 0)))
     assert torch.equal(plain["joints_crop"], again["joints_crop"])  # a function of the step
     assert not torch.allclose(plain["joints_crop"], gestures["joints_crop"])
+
+
+def test_the_stream_makes_unbiased_targets_when_asked():
+    from types import SimpleNamespace
+    args = SimpleNamespace(seed=3, image_size=32, scale_jitter=0.0, shift_jitter=0.0,
+                           sample_cache="", channels=20, supervise_all_channels=False, reuse=1,
+                           batch_size=1, mirror=False, gpe_frame="pair", gestures=0.0)
+    plain = next(iter(train_data.PairStream(args, 0)))
+    args.unbiased_targets = True
+    unbiased = next(iter(train_data.PairStream(args, 0)))
+    assert torch.equal(plain["joints_crop"], unbiased["joints_crop"])  # the same pairs
+    sup = supervised_channels()
+    for v in range(2):
+        joints = unbiased["joints_crop"][0, v].numpy()
+        for flag, batch in ((False, plain), (True, unbiased)):
+            target, _ = heatmap_targets(joints, 32, supervised=sup, unbiased=flag)
+            assert np.allclose(batch["target"][0, v].numpy(), target)
+    assert not torch.allclose(plain["target"], unbiased["target"])
