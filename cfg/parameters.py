@@ -64,6 +64,7 @@ NODELETS = {
         _p("precision", _NET, "Options"),
         _p("localiser", _PAIR, "PairFusionParameters", "localiser_path"),
         _p("subpixel", _FUSION, "PairFusionOptions", tunable=True),
+        _p("subpixel_blur", _FUSION, "PairFusionOptions", tunable=True),
         _p("flip_test", _FUSION, "PairFusionOptions", tunable=True),
         _p("approximate_sync", _PAIR, "PairFusionParameters"),
         _p("queue_size", _PAIR, "PairFusionParameters"),

@@ -22,6 +22,7 @@
   <arg name="slop" default=" " doc="ApproximateTime max interval, s (empty: the nodelet's default)"/>
   <arg name="image_transport" default=" " doc="image_transport of the inputs (raw, compressed where the plugin exists) (empty: the nodelet's default)"/>
   <arg name="subpixel" default=" " doc="Gaussian heatmap peak refinement between cells (false: the official cell argmax) (empty: the nodelet's default)"/>
+  <arg name="subpixel_blur" default=" " doc="heatmap cells, sigma of the Gaussian smoothing the sub-cell fit reads the peak through (0: the raw map) (empty: the nodelet's default)"/>
   <arg name="flip_test" default=" " doc="also run each pair mirrored left-right and average the heatmaps: lower error, twice the network time (empty: the nodelet's default)"/>
   <arg name="track_timeout" default=" " doc="crop feedback: the last skeleton is used for this long, s (empty: the nodelet's default)"/>
   <arg name="use_roi" default=" " doc="crop from /CAMERA/roi person boxes when fresh (empty: the nodelet's default)"/>
@@ -70,6 +71,7 @@
     <param if="$(eval str(arg('slop')).strip() != '')" name="slop" value="$(eval str(arg('slop')).strip())"/>
     <param if="$(eval str(arg('image_transport')).strip() != '')" name="image_transport" value="$(eval str(arg('image_transport')).strip())"/>
     <param if="$(eval str(arg('subpixel')).strip() != '')" name="subpixel" value="$(eval str(arg('subpixel')).strip())"/>
+    <param if="$(eval str(arg('subpixel_blur')).strip() != '')" name="subpixel_blur" value="$(eval str(arg('subpixel_blur')).strip())"/>
     <param if="$(eval str(arg('flip_test')).strip() != '')" name="flip_test" value="$(eval str(arg('flip_test')).strip())"/>
     <param if="$(eval str(arg('track_timeout')).strip() != '')" name="track_timeout" value="$(eval str(arg('track_timeout')).strip())"/>
     <param if="$(eval str(arg('use_roi')).strip() != '')" name="use_roi" value="$(eval str(arg('use_roi')).strip())"/>

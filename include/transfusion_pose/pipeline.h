@@ -41,7 +41,10 @@ struct ViewOutput {
 size_t countNonFinite(const std::vector<float>& values);
 
 struct PairFusionOptions {
-  bool subpixel = true;        // Gaussian peak refinement (false: the official cell argmax)
+  bool subpixel = true;  // Gaussian peak refinement (false: the official cell argmax)
+  // sigma (heatmap cells) of the smoothing the refinement reads the peak through; 0: the raw map.
+  // 1 was chosen on the selection split (MODEL_CARD.md, session 24): 41.8 -> 40.9 mm mean.
+  double subpixel_blur = 1.0;
   bool keep_heatmaps = false;  // copy the heatmaps into ViewOutput (debug images)
   // Also run the pair mirrored and average the heatmaps (flip_test.h): lower 2D error, twice the
   // network time. Pair-frame models only (run() throws for a world-frame one).
@@ -62,7 +65,8 @@ class PairFusion {
   const NetworkMetadata& metadata() const;
   int imageSize() const;
   const PairFusionOptions& options() const { return options_; }
-  void setOptions(const PairFusionOptions& options) { options_ = options; }
+  // Throws std::invalid_argument on a negative or non-finite subpixel_blur.
+  void setOptions(const PairFusionOptions& options);
 
   struct StageTimes {
     double crop_ms = 0, rays_ms = 0, normalise_ms = 0, inference_ms = 0, decode_ms = 0,

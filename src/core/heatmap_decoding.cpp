@@ -25,12 +25,49 @@ double gaussianOffset(double left, double centre, double right) {
   return parabolaOffset(std::log(left), std::log(centre), std::log(right));
 }
 
+// Normalised Gaussian taps k[0..r], r = ceil(3 sigma); empty for sigma 0 (no smoothing).
+std::vector<double> gaussianTaps(double sigma) {
+  if (sigma <= 0) return {};
+  const int r = static_cast<int>(std::ceil(3.0 * sigma));
+  std::vector<double> k(r + 1);
+  double sum = 0.0;
+  for (int i = 0; i <= r; ++i) {
+    k[i] = std::exp(-0.5 * i * i / (sigma * sigma));
+    sum += i == 0 ? k[i] : 2.0 * k[i];
+  }
+  for (double& v : k) v /= sum;
+  return k;
+}
+
+// The map smoothed by the separable kernel `taps`, at cell (x, y) only; zeros outside the map.
+double smoothedAt(const float* map, int height, int width, int x, int y,
+                  const std::vector<double>& taps) {
+  if (taps.empty()) return map[static_cast<size_t>(y) * width + x];
+  const int r = static_cast<int>(taps.size()) - 1;
+  double total = 0.0;
+  for (int dy = -r; dy <= r; ++dy) {
+    const int yy = y + dy;
+    if (yy < 0 || yy >= height) continue;
+    double row = 0.0;
+    for (int dx = -r; dx <= r; ++dx) {
+      const int xx = x + dx;
+      if (xx >= 0 && xx < width)
+        row += taps[std::abs(dx)] * map[static_cast<size_t>(yy) * width + xx];
+    }
+    total += taps[std::abs(dy)] * row;
+  }
+  return total;
+}
+
 }  // namespace
 
 std::vector<Joint2D> decodeHeatmaps(const float* heatmaps, int channels, int height, int width,
                                     const Crop& crop, const std::vector<int>& union_to_h36m,
-                                    bool subpixel) {
+                                    bool subpixel, double subpixel_blur) {
   if (!heatmaps) throw std::invalid_argument("decodeHeatmaps: heatmaps is null");
+  if (!(subpixel_blur >= 0) || !std::isfinite(subpixel_blur))
+    throw std::invalid_argument("decodeHeatmaps: subpixel_blur must be >= 0 heatmap cells, got " +
+                                std::to_string(subpixel_blur));
   if (channels <= 0 || height <= 0 || width <= 0)
     throw std::invalid_argument(
         "decodeHeatmaps: channels, height and width must be positive, got " +
@@ -45,6 +82,7 @@ std::vector<Joint2D> decodeHeatmaps(const float* heatmaps, int channels, int hei
   // X = cx + (x - width/2) * side / width; y uses the same (width) factor as the official affine.
   const double pixels_per_cell = crop.side() / width;
   const size_t plane = static_cast<size_t>(height) * width;
+  const std::vector<double> taps = subpixel ? gaussianTaps(subpixel_blur) : std::vector<double>();
   std::vector<Joint2D> joints(union_to_h36m.size());
   for (size_t j = 0; j < union_to_h36m.size(); ++j) {
     const float* map = heatmaps + static_cast<size_t>(union_to_h36m[j]) * plane;
@@ -65,9 +103,12 @@ std::vector<Joint2D> decodeHeatmaps(const float* heatmaps, int channels, int hei
       x = ix;
       y = iy;
       if (subpixel) {
-        if (ix > 0 && ix < width - 1) x += gaussianOffset(map[best - 1], peak, map[best + 1]);
-        if (iy > 0 && iy < height - 1)
-          y += gaussianOffset(map[best - width], peak, map[best + width]);
+        const auto at = [&](int cx, int cy) {
+          return smoothedAt(map, height, width, cx, cy, taps);
+        };
+        const double centre = at(ix, iy);
+        if (ix > 0 && ix < width - 1) x += gaussianOffset(at(ix - 1, iy), centre, at(ix + 1, iy));
+        if (iy > 0 && iy < height - 1) y += gaussianOffset(at(ix, iy - 1), centre, at(ix, iy + 1));
       }
     }
     joint.x = crop.centre().x() + (x - 0.5 * width) * pixels_per_cell;

@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 #include "transfusion_pose/flip_test.h"
 #include "transfusion_pose/gpe.h"
@@ -41,13 +42,21 @@ void checkView(const ViewInput& view, int image_size, const char* which) {
 }  // namespace
 
 PairFusion::PairFusion(std::shared_ptr<Network> network, const PairFusionOptions& options)
-    : network_(std::move(network)), options_(options) {
+    : network_(std::move(network)) {
   if (!network_) throw std::invalid_argument("PairFusion: network is null");
+  setOptions(options);
   // The model is fixed for this object: its GPE frame and whether it can be flip-tested are
   // known once, not parsed from the metadata on every pair.
   pair_frame_ = parseGpeFrame(network_->metadata().gpe_frame) == GpeFrame::kPair;
   flip_refusal_ = flipTestRefusal(network_->metadata());
   if (flip_refusal_.empty()) mirror_.assign(unionMirror().begin(), unionMirror().end());
+}
+
+void PairFusion::setOptions(const PairFusionOptions& options) {
+  if (!(options.subpixel_blur >= 0) || !std::isfinite(options.subpixel_blur))
+    throw std::invalid_argument("PairFusion: subpixel_blur must be >= 0 heatmap cells, got " +
+                                std::to_string(options.subpixel_blur));
+  options_ = options;
 }
 
 const NetworkMetadata& PairFusion::metadata() const { return network_->metadata(); }
@@ -84,7 +93,7 @@ std::array<ViewOutput, 2> PairFusion::run(const ViewInput& a, const ViewInput& b
     out[v].camera_name = views[v]->camera->name();
     out[v].crop = views[v]->crop;
     out[v].joints = decodeHeatmaps(heatmaps_[v].data(), meta.channels, hm, hm, views[v]->crop,
-                                   meta.union_to_h36m, options_.subpixel);
+                                   meta.union_to_h36m, options_.subpixel, options_.subpixel_blur);
     if (options_.keep_heatmaps) out[v].heatmaps = heatmaps_[v];
     out[v].non_finite = countNonFinite(heatmaps_[v]);
   }

@@ -7,6 +7,7 @@
 #include <ros/ros.h>
 #include <transfusion_pose/PairFusionConfig.h>
 
+#include <cmath>
 #include <memory>
 #include <string>
 #include <utility>
@@ -76,6 +77,7 @@ inline PairFusionParameters readPairFusionParameters(const ros::NodeHandle& pnh)
   pnh.param("queue_size", p.queue_size, p.queue_size);
   pnh.param("slop", p.slop, p.slop);
   pnh.param("subpixel", p.fusion.subpixel, p.fusion.subpixel);
+  pnh.param("subpixel_blur", p.fusion.subpixel_blur, p.fusion.subpixel_blur);
   pnh.param("flip_test", p.fusion.flip_test, p.fusion.flip_test);
   pnh.param("use_roi", p.use_roi, p.use_roi);
   pnh.param("use_tf", p.use_tf, p.use_tf);
@@ -103,6 +105,9 @@ inline PairFusionParameters readPairFusionParameters(const ros::NodeHandle& pnh)
   if (!(p.tf_timeout >= 0)) fail("~tf_timeout: must be >= 0, got " + std::to_string(p.tf_timeout));
   if (!(p.scheduler.same_instant >= 0))
     fail("~max_sync_diff: must be >= 0, got " + std::to_string(p.scheduler.same_instant));
+  if (!(p.fusion.subpixel_blur >= 0) || !std::isfinite(p.fusion.subpixel_blur))
+    fail("~subpixel_blur: must be >= 0 heatmap cells, got " +
+         std::to_string(p.fusion.subpixel_blur));
   positive("slop", p.slop);
   positive("track_timeout", p.crop.track_timeout);
   positive("roi_timeout", p.crop.roi_timeout);
@@ -117,6 +122,7 @@ inline PairFusionParameters readPairFusionParameters(const ros::NodeHandle& pnh)
 inline PairFusionConfig toConfig(const PairFusionParameters& p) {
   PairFusionConfig c;
   c.subpixel = p.fusion.subpixel;
+  c.subpixel_blur = p.fusion.subpixel_blur;
   c.flip_test = p.fusion.flip_test;
   c.track_timeout = p.crop.track_timeout;
   c.roi_timeout = p.crop.roi_timeout;
@@ -131,6 +137,8 @@ inline void applyConfig(PairFusionConfig& r, const PairFusionConfig& now, PairFu
                         CropPolicy& policy, const std::string& flip_refusal,
                         std::vector<Refusal>* refused) {
   take("subpixel", r.subpixel, now.subpixel, refused, [&](bool v) { fusion.subpixel = v; });
+  take("subpixel_blur", r.subpixel_blur, now.subpixel_blur, refused,
+       [&](double v) { fusion.subpixel_blur = v; });  // the .cfg's range keeps it >= 0
   take("flip_test", r.flip_test, now.flip_test, refused, [&](bool v) {
     if (v && !flip_refusal.empty()) throw std::invalid_argument(flip_refusal);
     fusion.flip_test = v;

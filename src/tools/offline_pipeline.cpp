@@ -41,7 +41,8 @@ namespace {
 const char* kUsage =
     "usage: offline_pipeline --rig RIG.yaml --frames DIR --model M.pt --out OUT.json\n"
     "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
-    "                        [--[no-]subpixel] [--[no-]flip-test] [--[no-]left-right-check]\n"
+    "                        [--[no-]subpixel] [--subpixel-blur S] [--[no-]flip-test]\n"
+    "                        [--[no-]left-right-check]\n"
     "                        [--view-rule weighted|official] [--max-bone-ratio R]\n"
     "                        [--max-reprojection-error PX] [--min-confidence C] [--limit N]\n"
     "                        [--precision fp32|bf16|auto] [--localiser L.pt]\n"
@@ -71,6 +72,9 @@ const char* kUsage =
     "                 emulated and slow elsewhere), auto (bf16 where the CPU has it)\n"
     "  --no-subpixel  the official decoding: each joint at its heatmap cell; by default\n"
     "                 (--subpixel) the peak is refined between cells (a Gaussian fit)\n"
+    "  --subpixel-blur S  the fit reads the map smoothed by a Gaussian of sigma S heatmap cells\n"
+    "                 around the peak (default: PairFusionOptions, as the pair fusion nodelet's\n"
+    "                 ~subpixel_blur; 0: the raw map)\n"
     "  --flip-test    also run every pair mirrored left-right and average the heatmaps (twice\n"
     "                 the network time; pair-frame models only); off by default\n"
     "  --view-rule R  triangulation view rule (default weighted)\n"
@@ -104,6 +108,7 @@ struct Args {
   int threads = 2;
   int limit = -1;
   bool subpixel = tp::PairFusionOptions().subpixel;
+  double subpixel_blur = tp::PairFusionOptions().subpixel_blur;
   bool flip_test = tp::PairFusionOptions().flip_test;
   bool left_right_check = tp::TriangulationOptions().left_right_check;
   double max_bone_ratio = tp::TriangulationOptions().max_bone_ratio;
@@ -169,6 +174,8 @@ Args parseArgs(int argc, char** argv) {
       args.crop = value;
     else if (flag == "--view-rule")
       args.view_rule = value;
+    else if (flag == "--subpixel-blur")
+      args.subpixel_blur = kCli.parseDouble(flag, value);
     else if (flag == "--max-bone-ratio")
       args.max_bone_ratio = kCli.parseDouble(flag, value);
     else if (flag == "--max-reprojection-error")
@@ -314,6 +321,7 @@ int main(int argc, char** argv) {
 
     tp::PipelineOptions options;
     options.fusion.subpixel = args.subpixel;
+    options.fusion.subpixel_blur = args.subpixel_blur;
     options.fusion.flip_test = args.flip_test;
     options.triangulation.left_right_check = args.left_right_check;
     options.triangulation.max_bone_ratio = args.max_bone_ratio;

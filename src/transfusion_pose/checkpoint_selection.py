@@ -46,17 +46,28 @@ KINDS = sorted(DEFAULT_BENCHMARKS)  # h36m_s9, synth_seen, synth_unseen
 METRICS = (("mpjpe", "mpjpe_mm"), ("hidden", "mpjpe_hidden_joints_mm"), ("jdr", "jdr"),
            ("collapse", "lr_collapse"))
 FIELDS = (["label", "kind", "step", "split", "decoding", "mean"]
-          + [f"{b}_{m}" for b in KINDS for m, _ in METRICS] + ["md5", "model", "scored_utc"])
+          + [f"{b}_{m}" for b in KINDS for m, _ in METRICS]
+          + ["md5", "model", "scored_utc", "subpixel_blur"])
 EXTRAS = "extras.csv"
 # An extra benchmark's row: the metrics above, the share of joints > 150 mm, the wrists (the tail
 # the postures were added for, MODEL_CARD.md session 23).
 WRISTS = ("lwri", "rwri")
 EXTRA_FIELDS = (["label", "kind", "step", "benchmark", "split", "decoding"]
                 + [m for m, _ in METRICS] + ["gross"] + [f"{j}_mpjpe" for j in WRISTS]
-                + ["md5", "model", "scored_utc"])
+                + ["md5", "model", "scored_utc", "subpixel_blur"])
 # evaluate.py flags of each decoding: the nodelets' defaults, and the official code's.
 DECODINGS = {"defaults": [], "official": ["--no-subpixel", "--no-left-right-check",
                                           "--max-bone-ratio", "0"]}
+
+
+def decoding_blur(decoding):
+    """The peak smoothing a decoding runs with: the pair fusion's default for "defaults" (read
+    from PairFusionOptions), none for the official decoding. The ledgers keep it per row, since
+    "defaults" rows scored before the default changed are not comparable with later ones."""
+    if decoding != "defaults":
+        return 0.0
+    from transfusion_pose.evaluate import subpixel_blur
+    return subpixel_blur(argparse.Namespace(subpixel_blur=None))
 
 
 def md5_of(path):
@@ -90,37 +101,60 @@ def row_from_results(results, label):
     return row
 
 
-def read_ledger(exports):
-    path = os.path.join(exports, LEDGER)
+def _read_rows(path):
     if not os.path.isfile(path):
         return []
     with open(path) as f:
         rows = list(csv.DictReader(f))
     for r in rows:
-        r["mean"] = float(r["mean"])
         r["step"] = int(r["step"]) if r["step"] else None
+        r["subpixel_blur"] = float(r.get("subpixel_blur") or 0.0)  # rows before the column: none
+    return rows
+
+
+def _append_row(path, fields, row):
+    """Append `row`; a file written with fewer columns (an older ledger) is rewritten first."""
+    header = None
+    if os.path.isfile(path):
+        with open(path, newline="") as f:
+            header = next(csv.reader(f), None)
+    if header is not None and header != list(fields):
+        with open(path, newline="") as f:
+            old = list(csv.DictReader(f))
+        with open(path + ".tmp", "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields)
+            writer.writeheader()
+            writer.writerows({k: r.get(k) or "" for k in fields} for r in old)
+        os.replace(path + ".tmp", path)
+    with open(path, "a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        if header is None:
+            writer.writeheader()
+        writer.writerow({k: row.get(k, "") for k in fields})
+
+
+def read_ledger(exports):
+    rows = _read_rows(os.path.join(exports, LEDGER))
+    for r in rows:
+        r["mean"] = float(r["mean"])
     return rows
 
 
 def append_ledger(exports, row):
-    path = os.path.join(exports, LEDGER)
-    new = not os.path.isfile(path)
-    with open(path, "a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=FIELDS)
-        if new:
-            writer.writeheader()
-        writer.writerow({k: row.get(k, "") for k in FIELDS})
+    _append_row(os.path.join(exports, LEDGER), FIELDS, row)
 
 
-def selection_rows(rows):
-    """The rows the choice is made on: the selection split with the defaults."""
-    return [r for r in rows if r["split"] == "selection" and r["decoding"] == "defaults"]
+def selection_rows(rows, blur=None):
+    """The rows the choice is made on: the selection split with the defaults (those scored with
+    the peak smoothing `blur`, when given)."""
+    return [r for r in rows if r["split"] == "selection" and r["decoding"] == "defaults"
+            and (blur is None or r.get("subpixel_blur", 0.0) == blur)]
 
 
-def verdict(rows, shipped_md5, margin=MARGIN_MM):
+def verdict(rows, shipped_md5, margin=MARGIN_MM, blur=None):
     """-> (best candidate row or None, shipped row or None, whether the rule ships the candidate)
-    over the ledger's selection rows with the defaults."""
-    rows = selection_rows(rows)
+    over the ledger's selection rows with the defaults (scored with the peak smoothing `blur`)."""
+    rows = selection_rows(rows, blur)
     shipped = next((r for r in rows if r["md5"] == shipped_md5), None)
     candidates = sorted((r for r in rows if r["md5"] != shipped_md5), key=lambda r: r["mean"])
     best = candidates[0] if candidates else None
@@ -171,15 +205,17 @@ def evaluate_model(model, label, split, decoding, out, args, benchmarks=None):
 def score(model, label, split, decoding, args, evaluate_fn=evaluate_model):
     """Score `model` unless the ledger has its file for this split and decoding -> ledger row."""
     digest = md5_of(model)
+    blur = decoding_blur(decoding)
     for r in read_ledger(args.exports):
-        if r["md5"] == digest and r["split"] == split and r["decoding"] == decoding:
+        if (r["md5"] == digest and r["split"] == split and r["decoding"] == decoding
+                and r["subpixel_blur"] == blur):
             return r
     kind, step = model_kind_and_step(read_metadata(model))
     out = os.path.join(args.eval_dir, f"{split}_{decoding}_{label}")
     with ScoringLock(args.exports):
         results = evaluate_fn(model, label, split, decoding, out, args)
     row = {"label": label, "kind": kind, "step": step, "split": split, "decoding": decoding,
-           "md5": digest, "model": model, **row_from_results(results, label),
+           "md5": digest, "model": model, "subpixel_blur": blur, **row_from_results(results, label),
            "scored_utc": datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ")}
     append_ledger(args.exports, row)
     print(f"{label}: {split} ({decoding}) " + " / ".join(f"{row[f'{b}_mpjpe']:.1f}" for b in KINDS)
@@ -199,37 +235,26 @@ def extra_row_from_results(results, label, benchmark):
 
 
 def read_extras(exports):
-    path = os.path.join(exports, EXTRAS)
-    if not os.path.isfile(path):
-        return []
-    with open(path) as f:
-        rows = list(csv.DictReader(f))
-    for r in rows:
-        r["step"] = int(r["step"]) if r["step"] else None
-    return rows
+    return _read_rows(os.path.join(exports, EXTRAS))
 
 
 def score_extra(model, label, benchmark, split, args, evaluate_fn=evaluate_model):
     """Score `model` on one extra benchmark (defaults) unless extras.csv has its file there."""
     digest = md5_of(model)
+    blur = decoding_blur("defaults")
     for r in read_extras(args.exports):
-        if r["md5"] == digest and r["benchmark"] == benchmark and r["split"] == split:
+        if (r["md5"] == digest and r["benchmark"] == benchmark and r["split"] == split
+                and r["subpixel_blur"] == blur):
             return r
     kind, step = model_kind_and_step(read_metadata(model))
     out = os.path.join(args.eval_dir, f"{benchmark}_{split}_{label}")
     with ScoringLock(args.exports):
         results = evaluate_fn(model, label, split, "defaults", out, args, benchmarks=[benchmark])
     row = {"label": label, "kind": kind, "step": step, "benchmark": benchmark, "split": split,
-           "decoding": "defaults", "md5": digest, "model": model,
+           "decoding": "defaults", "md5": digest, "model": model, "subpixel_blur": blur,
            **extra_row_from_results(results, label, benchmark),
            "scored_utc": datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ")}
-    path = os.path.join(args.exports, EXTRAS)
-    new = not os.path.isfile(path)
-    with open(path, "a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=EXTRA_FIELDS)
-        if new:
-            writer.writeheader()
-        writer.writerow({k: row.get(k, "") for k in EXTRA_FIELDS})
+    _append_row(os.path.join(args.exports, EXTRAS), EXTRA_FIELDS, row)
     print(f"{label}: {benchmark} {split} (defaults) {row['mpjpe']:.1f} mm, wrists "
           + " / ".join(f"{row[f'{j}_mpjpe']:.0f}" for j in WRISTS) + " mm", flush=True)
     return row
@@ -335,20 +360,23 @@ def watch(args, evaluate_fn=evaluate_model, polls=None):
 def report(args):
     rows = read_ledger(args.exports)
     shipped_md5 = md5_of(args.shipped) if args.shipped and os.path.isfile(args.shipped) else None
-    best, shipped, ships = verdict(rows, shipped_md5, args.margin)
-    selection = sorted(selection_rows(rows), key=lambda r: r["mean"])
-    print("selection split, defaults (MPJPE / hidden joints mm / JDR % / L/R collapse %):")
+    blur = decoding_blur("defaults")  # rows scored with other defaults are not compared
+    best, shipped, ships = verdict(rows, shipped_md5, args.margin, blur)
+    selection = sorted(selection_rows(rows, blur), key=lambda r: r["mean"])
+    print(f"selection split, defaults (subpixel_blur {blur:g}; MPJPE / hidden joints mm / JDR % / "
+          f"L/R collapse %):")
     print("| model | " + " | ".join(KINDS) + " | mean |")
     print("|---|" + "---|" * (len(KINDS) + 1))
     for r in selection:
         print(card_row(r, bold=r is best and ships))
     for decoding in DECODINGS:
-        test = [r for r in rows if r["split"] == "test" and r["decoding"] == decoding]
+        test = [r for r in rows if r["split"] == "test" and r["decoding"] == decoding
+                and r["subpixel_blur"] == decoding_blur(decoding)]
         if test:
             print(f"test split, {decoding}:")
             for r in sorted(test, key=lambda r: (r["step"] is None, r["step"] or 0, r["label"])):
                 print(card_row(r))
-    extras = read_extras(args.exports)
+    extras = [r for r in read_extras(args.exports) if r["subpixel_blur"] == blur]
     for benchmark in sorted({r["benchmark"] for r in extras}):
         print(f"{benchmark}, test split, defaults, not in the rule (MPJPE / hidden joints mm / "
               f"JDR % / L/R collapse % | joints > {GROSS_MM:g} mm % | wrists mm):")

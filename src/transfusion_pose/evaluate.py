@@ -429,6 +429,9 @@ def run_or_reuse(pipeline, part, model, out_json, args):
     bones = max_bone_ratio(args)
     if bones > 0:  # records of earlier runs (no bone-length check) stay reusable with it off
         key["max_bone_ratio"] = bones
+    blur = subpixel_blur(args)
+    if args.subpixel and blur > 0:  # records of earlier runs (no smoothing) stay reusable
+        key["subpixel_blur"] = blur
     record = reused_run(out_json, key) if args.reuse else None
     if record is not None:
         return record["summary"], record["wall_s"]
@@ -436,6 +439,7 @@ def run_or_reuse(pipeline, part, model, out_json, args):
                                     precision=args.precision,
                                     extra_args=("--view-rule", args.view_rule,
                                                 "--subpixel" if args.subpixel else "--no-subpixel",
+                                                "--subpixel-blur", repr(blur),
                                                 "--left-right-check" if args.left_right_check
                                                 else "--no-left-right-check",
                                                 "--max-bone-ratio", repr(bones))
@@ -451,6 +455,15 @@ def max_bone_ratio(args):
     if args.max_bone_ratio is not None:
         return float(args.max_bone_ratio)
     return _default_bone_ratio()
+
+
+def subpixel_blur(args):
+    """The peak smoothing in force: --subpixel-blur, or offline_pipeline's default (read from
+    PairFusionOptions, where the nodelets take it from too)."""
+    if getattr(args, "subpixel_blur", None) is not None:
+        return float(args.subpixel_blur)
+    return float(_parameters().field_default("include/transfusion_pose/pipeline.h",
+                                             "PairFusionOptions", "subpixel_blur"))
 
 
 @functools.lru_cache(maxsize=None)
@@ -535,6 +548,10 @@ def build_parser():
     p.add_argument("--flip-test", action="store_true",
                    help="offline_pipeline --flip-test: also run every pair mirrored left-right and "
                         "average the heatmaps (twice the network time; pair-frame models only)")
+    p.add_argument("--subpixel-blur", type=float, default=None, metavar="SIGMA",
+                   help="offline_pipeline --subpixel-blur: the sub-cell fit reads the heatmap "
+                        "smoothed by a Gaussian of SIGMA heatmap cells around the peak (default: "
+                        "the pair fusion's own, PairFusionOptions; 0: the raw map)")
     p.add_argument("--no-subpixel", dest="subpixel", action="store_false",
                    help="the official decoding (each joint at its heatmap cell, TEST.POST_PROCESS "
                         "false); by default each peak is refined between cells, as the nodelets "
@@ -595,7 +612,8 @@ def main(argv=None):
         metrics.update({"model": os.path.abspath(model), "pipeline_summaries": summaries,
                         "pipeline_wall_s": None if wall is None else round(wall, 2), "crop": args.crop,
                         "precision": args.precision, "view_rule": args.view_rule,
-                        "subpixel": args.subpixel, "left_right_check": args.left_right_check,
+                        "subpixel": args.subpixel, "subpixel_blur": subpixel_blur(args),
+                        "left_right_check": args.left_right_check,
                         "max_bone_ratio": max_bone_ratio(args), "flip_test": args.flip_test,
                         "gpe_frame": meta.get("gpe_frame"), "fusion": meta.get("fusion"),
                         "provenance": meta.get("provenance")})

@@ -7,6 +7,8 @@ without refinement (TEST.POST_PROCESS false). `subpixel=True` refines each peak 
 a parabola through the logarithms of the peak and its neighbours, exact for a Gaussian (the
 training targets' shape), as the C++ decodeHeatmaps; test/data/parity/geometry.json pins both.
 The official quarter-pixel shift is not used: at 32x32 heatmaps a cell is 4 crop pixels.
+`subpixel_blur` > 0: the fit reads the map smoothed by a Gaussian of that sigma (heatmap cells)
+around the peak (DARK's modulation), as the C++ PairFusionOptions::subpixel_blur.
 """
 import numpy as np
 
@@ -46,17 +48,41 @@ def _gaussian_offset(left, centre, right):
     return _parabola_offset(np.log(left), np.log(centre), np.log(right))
 
 
-def _refine(hm, x, y):
+def _gaussian_taps(sigma):
+    # normalised taps k[0..r], r = ceil(3 sigma), as the C++ gaussianTaps; None: no smoothing
+    if sigma <= 0:
+        return None
+    r = int(np.ceil(3.0 * sigma))
+    k = np.exp(-0.5 * np.arange(r + 1) ** 2 / sigma ** 2)
+    return k / (k[0] + 2.0 * k[1:].sum())
+
+
+def _smoothed_at(hm, x, y, taps):
+    # the map smoothed by the separable kernel at cell (x, y) only, zeros outside (C++ smoothedAt)
+    if taps is None:
+        return float(hm[y, x])
+    h, w = hm.shape
+    r = len(taps) - 1
+    total = 0.0
+    for dy in range(-r, r + 1):
+        if 0 <= y + dy < h:
+            row = sum(taps[abs(dx)] * float(hm[y + dy, x + dx])
+                      for dx in range(-r, r + 1) if 0 <= x + dx < w)
+            total += taps[abs(dy)] * row
+    return total
+
+
+def _refine(hm, x, y, taps=None):
     h, w = hm.shape
 
     def v(yy, xx):  # one value as float64, as the C++ doubles (not the whole map)
-        return float(hm[yy, xx])
+        return _smoothed_at(hm, xx, yy, taps)
     dx = _gaussian_offset(v(y, x - 1), v(y, x), v(y, x + 1)) if 0 < x < w - 1 else 0.0
     dy = _gaussian_offset(v(y - 1, x), v(y, x), v(y + 1, x)) if 0 < y < h - 1 else 0.0
     return dx, dy
 
 
-def decode_heatmaps(hm, crop, union_to_h36m, subpixel=False):
+def decode_heatmaps(hm, crop, union_to_h36m, subpixel=False, subpixel_blur=0.0):
     """Decode the joints selected by `union_to_h36m` from heatmaps `hm` [C,h,w].
 
     Returns (joints [J,2] float64 original-image pixels, confidence [J] float64) with
@@ -70,13 +96,16 @@ def decode_heatmaps(hm, crop, union_to_h36m, subpixel=False):
     if channels.size == 0 or channels.min() < 0 or channels.max() >= hm.shape[0]:
         raise ValueError(f"union_to_h36m: channel indices must lie in [0, {hm.shape[0]}), "
                          f"got {channels.tolist()}")
+    if not (subpixel_blur >= 0 and np.isfinite(subpixel_blur)):
+        raise ValueError(f"subpixel_blur: expected >= 0 heatmap cells, got {subpixel_blur}")
     _, h, w = hm.shape
     xy, conf = heatmap_argmax(hm[channels])
     conf = conf.astype(np.float64)
     if subpixel:
+        taps = _gaussian_taps(subpixel_blur)
         for j, c in enumerate(channels):
             if conf[j] > 0:
-                xy[j] += _refine(hm[c], int(xy[j, 0]), int(xy[j, 1]))
+                xy[j] += _refine(hm[c], int(xy[j, 0]), int(xy[j, 1]), taps)
     side = crop.side
     joints = np.empty_like(xy)
     joints[:, 0] = crop.center[0] + (xy[:, 0] - w / 2.0) * side / w

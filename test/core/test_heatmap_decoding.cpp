@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 #include <stdexcept>
 
 #include "transfusion_pose/heatmap_decoding.h"
@@ -127,10 +128,52 @@ TEST(HeatmapDecoding, SubpixelRefinementRecoversFractionalPeaks) {
   EXPECT_NEAR(fine[1].y, plain[1].y, 1e-9);  // row 63 has no lower neighbour
 }
 
+TEST(HeatmapDecoding, SmoothedFitIsExactOnGaussiansAndSteadierOnNoise) {
+  // A Gaussian smoothed by a Gaussian is a Gaussian at the same place: the fit stays exact up to
+  // sampling. On noisy maps (a network's are ragged) the smoothed fit is closer on average.
+  const double f = 443.02 / 64.0;
+  const auto cellX = [&](const Joint2D& j) { return (j.x - 518.02) / f + 32; };
+  const auto cellY = [&](const Joint2D& j) { return (j.y - 455.64) / f + 32; };
+  Heatmaps clean;
+  clean.gaussian(0, 20.3, 41.8);
+  const auto exact =
+      decodeHeatmaps(clean.data.data(), kChannels, kSize, kSize, kCrop, {0}, true, 1.0);
+  EXPECT_NEAR(cellX(exact[0]), 20.3, 1e-3);
+  EXPECT_NEAR(cellY(exact[0]), 41.8, 1e-3);
+  std::mt19937 rng(7);  // uniform noise from the engine's raw output: the same on every platform
+  const auto uniform = [&](double lo, double hi) {
+    return lo + (hi - lo) * (static_cast<double>(rng()) / 4294967296.0);
+  };
+  double raw_error = 0.0, smooth_error = 0.0;
+  for (int trial = 0; trial < 100; ++trial) {
+    Heatmaps hm;
+    const double tx = uniform(20, 40), ty = uniform(20, 40);
+    hm.gaussian(0, tx, ty);
+    for (int i = 0; i < kSize * kSize; ++i)
+      hm.channel(0)[i] += static_cast<float>(uniform(-0.05, 0.05));
+    const auto raw = decodeHeatmaps(hm.data.data(), kChannels, kSize, kSize, kCrop, {0}, true);
+    const auto smooth =
+        decodeHeatmaps(hm.data.data(), kChannels, kSize, kSize, kCrop, {0}, true, 1.0);
+    raw_error += std::hypot(cellX(raw[0]) - tx, cellY(raw[0]) - ty) / 100;
+    smooth_error += std::hypot(cellX(smooth[0]) - tx, cellY(smooth[0]) - ty) / 100;
+    EXPECT_EQ(smooth[0].confidence, raw[0].confidence);  // the raw peak, as without smoothing
+  }
+  EXPECT_GT(raw_error, 0.1);  // cells
+  EXPECT_LT(smooth_error, 0.6 * raw_error);
+  // Without subpixel the smoothing has nothing to do.
+  const auto plain =
+      decodeHeatmaps(clean.data.data(), kChannels, kSize, kSize, kCrop, {0}, false, 1.0);
+  EXPECT_NEAR(cellX(plain[0]), 20.0, 1e-9);
+}
+
 TEST(HeatmapDecoding, RejectsBadArguments) {
   Heatmaps hm;
   const auto u = unionMap();
   EXPECT_THROW(decodeHeatmaps(nullptr, kChannels, kSize, kSize, kCrop, u), std::invalid_argument);
+  EXPECT_THROW(decodeHeatmaps(hm.data.data(), kChannels, kSize, kSize, kCrop, u, true, -1.0),
+               std::invalid_argument);
+  EXPECT_THROW(decodeHeatmaps(hm.data.data(), kChannels, kSize, kSize, kCrop, u, true, NAN),
+               std::invalid_argument);
   EXPECT_THROW(decodeHeatmaps(hm.data.data(), 0, kSize, kSize, kCrop, u), std::invalid_argument);
   EXPECT_THROW(decodeHeatmaps(hm.data.data(), kChannels, 0, kSize, kCrop, u),
                std::invalid_argument);

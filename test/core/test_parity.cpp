@@ -108,9 +108,11 @@ TEST(Parity, HeatmapDecodingMatchesTheSharedFixture) {
   const tp::Crop crop(Eigen::Vector2d(h["center"][0].get<double>(), h["center"][1].get<double>()),
                       h["side"].get<double>(), 128);
   const std::vector<int> channel_map = h["channels"].get<std::vector<int>>();
-  for (const std::string decoding : {"official", "subpixel"}) {
-    const auto joints = tp::decodeHeatmaps(maps.data(), channels, height, width, crop, channel_map,
-                                           decoding == "subpixel");
+  const double blur = h["subpixel_blur_sigma"].get<double>();
+  for (const std::string decoding : {"official", "subpixel", "subpixel_blur"}) {
+    const auto joints =
+        tp::decodeHeatmaps(maps.data(), channels, height, width, crop, channel_map,
+                           decoding != "official", decoding == "subpixel_blur" ? blur : 0.0);
     const nlohmann::json& want = h[decoding];
     ASSERT_EQ(joints.size(), want["joints"].size());
     for (size_t j = 0; j < joints.size(); ++j) {

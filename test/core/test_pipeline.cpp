@@ -169,9 +169,9 @@ TEST_F(PipelineNetwork, PairFusionDecodesInsideTheCropAndMatchesItsHeatmaps) {
       EXPECT_GE(joint.y, box.y - 1e-6);
       EXPECT_LT(joint.y, box.y + box.height);
     }
-    const auto again =
-        tp::decodeHeatmaps(out[v].heatmaps.data(), fusion.metadata().channels, hm, hm, in.crop,
-                           fusion.metadata().union_to_h36m, options.subpixel);
+    const auto again = tp::decodeHeatmaps(out[v].heatmaps.data(), fusion.metadata().channels, hm,
+                                          hm, in.crop, fusion.metadata().union_to_h36m,
+                                          options.subpixel, options.subpixel_blur);
     for (int j = 0; j < tp::kNumJoints; ++j) {
       EXPECT_DOUBLE_EQ(again[j].x, out[v].joints[j].x);
       EXPECT_DOUBLE_EQ(again[j].y, out[v].joints[j].y);

@@ -259,3 +259,45 @@ def test_extra_benchmarks_are_recorded_beside_the_rule(tmp_path, capsys):
     with pytest.raises(SystemExit):  # a rule benchmark is not an extra one
         cs.build_parser().parse_args(["score", "--models", "m.pt", "--extra-benchmarks",
                                        "h36m_s9"])
+
+
+def test_rows_of_other_decoding_defaults_are_scored_again_and_never_compared(tmp_path, monkeypatch,
+                                                                             capsys):
+    """A ledger from before the subpixel_blur column (its rows: no smoothing) is rewritten with
+    it; after the default changes, the shipped file is scored again and the rule compares only
+    rows scored with the defaults in force."""
+    exports = tmp_path / "exports"
+    exports.mkdir()
+    shipped = tmp_path / "shipped.pt"
+    export(shipped, 16000, seed=9)
+    old_fields = [f for f in cs.FIELDS if f != "subpixel_blur"]
+    old = {**ledger_row("shipped", 0.0, md5=cs.md5_of(str(shipped))),
+           **cs.row_from_results(results_for("shipped", {b: 42.0 for b in cs.KINDS}), "shipped")}
+    stale = {**ledger_row("t_500", 0.0), **cs.row_from_results(
+        results_for("t_500", {b: 30.0 for b in cs.KINDS}), "t_500")}  # far better, other defaults
+    with open(exports / cs.LEDGER, "w") as f:
+        f.write(",".join(old_fields) + "\n")
+        for r in (old, stale):
+            f.write(",".join(str(r.get(k, "")) for k in old_fields) + "\n")
+    assert [r["subpixel_blur"] for r in cs.read_ledger(str(exports))] == [0.0, 0.0]
+    monkeypatch.setattr(cs, "decoding_blur", lambda decoding: 1.0 if decoding == "defaults" else 0.0)
+    calls = []
+
+    def fake_evaluate(model, label, split, decoding, out, args, benchmarks=None):
+        calls.append(label)
+        return results_for(label, {b: 41.0 for b in cs.KINDS})
+
+    args = cs.build_parser().parse_args(["--exports", str(exports), "--shipped", str(shipped),
+                                         "--eval-dir", str(tmp_path / "eval"), "report"])
+    row = cs.score(str(shipped), "shipped", "selection", "defaults", args, fake_evaluate)
+    assert calls == ["shipped"] and row["subpixel_blur"] == 1.0
+    rows = cs.read_ledger(str(exports))
+    assert [(r["label"], r["subpixel_blur"]) for r in rows] == [
+        ("shipped", 0.0), ("t_500", 0.0), ("shipped", 1.0)]
+    with open(exports / cs.LEDGER) as f:
+        assert f.readline().strip() == ",".join(cs.FIELDS)  # rewritten with the new column
+    cs.score(str(shipped), "shipped", "selection", "defaults", args, fake_evaluate)
+    assert calls == ["shipped"]  # scored once with these defaults
+    cs.report(args)
+    out = capsys.readouterr().out
+    assert "no candidate scored yet" in out and "| t_500 |" not in out  # 30.0 was other defaults

@@ -47,12 +47,14 @@ def test_geometry_matches_the_shared_fixture(case):
                                    view["undistorted"], atol=1e-6)
 
 
-@pytest.mark.parametrize("decoding", ["official", "subpixel"])
+@pytest.mark.parametrize("decoding", ["official", "subpixel", "subpixel_blur"])
 def test_heatmap_decoding_matches_the_shared_fixture(decoding):
     h = FIXTURE["heatmaps"]
     crop = Crop(np.array(h["center"]), h["side"], 128)
     joints, conf = decode_heatmaps(np.array(h["maps"], np.float32), crop, h["channels"],
-                                   subpixel=decoding == "subpixel")
+                                   subpixel=decoding != "official",
+                                   subpixel_blur=h["subpixel_blur_sigma"] if decoding == "subpixel_blur"
+                                   else 0.0)
     want = h[decoding]
     valid = np.array(want["confidence"]) > 0
     np.testing.assert_allclose(joints[valid], np.array(want["joints"])[valid], atol=1e-9)

@@ -154,11 +154,13 @@ class Reconfigure(unittest.TestCase):
     def test_pair_nodelet_takes_and_clamps(self):
         client = dynamic_reconfigure.client.Client("/pair_fusion", timeout=60)
         defaults = client.get_configuration(timeout=10)
-        self.assertEqual((defaults["subpixel"], defaults["flip_test"], defaults["roi_scale"]),
-                         (True, False, 1.0))
+        self.assertEqual((defaults["subpixel"], defaults["flip_test"], defaults["roi_scale"],
+                          defaults["subpixel_blur"]), (True, False, 1.0, 1.0))
         response = client.update_configuration(
-            {"subpixel": False, "flip_test": True, "track_timeout": 0.5, "roi_scale": 100.0})
+            {"subpixel": False, "flip_test": True, "track_timeout": 0.5, "roi_scale": 100.0,
+             "subpixel_blur": -2.0})
         self.assertFalse(response["subpixel"])
+        self.assertAlmostEqual(response["subpixel_blur"], 0.0)  # the .cfg's minimum
         # The shipped model's GPE is in the pair frame; prepare.sh's stand-in random export (no
         # shipped model) is a world-frame one, for which the flip test is refused.
         with open(os.path.join(os.environ["TRANSFUSION_POSE_TEST_DATA"], "model.json")) as f:

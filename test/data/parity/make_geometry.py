@@ -23,6 +23,7 @@ from transfusion_pose.rig import load_rig
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.abspath(os.path.join(HERE, "..", "..", ".."))
 SIZE, STRIDE = 128, 8
+SUBPIXEL_BLUR = 1.0  # sigma of the decoding fixture's smoothed sub-cell fit, heatmap cells
 TOKENS = list(range(0, (SIZE // STRIDE) ** 2, 7))  # a spread of the 256 tokens: a small file
 CASES = [
     # rig (repository-relative), pair, a root seen by both cameras (world, m)
@@ -89,9 +90,11 @@ def heatmaps():
     crop = Crop(np.array([518.02, 455.64]), 443.02, SIZE)
     channels = [0, 1, 2, 3]
     out = {"center": crop.center.tolist(), "side": float(crop.side), "channels": channels,
+           "subpixel_blur_sigma": SUBPIXEL_BLUR,
            "maps": [[[float(v) for v in row] for row in m] for m in maps]}
-    for key, subpixel in (("official", False), ("subpixel", True)):
-        joints, conf = decode_heatmaps(maps, crop, channels, subpixel=subpixel)
+    for key, subpixel, blur in (("official", False, 0.0), ("subpixel", True, 0.0),
+                                ("subpixel_blur", True, SUBPIXEL_BLUR)):
+        joints, conf = decode_heatmaps(maps, crop, channels, subpixel=subpixel, subpixel_blur=blur)
         out[key] = {"joints": joints.tolist(), "confidence": conf.tolist()}
     return out
 
