@@ -88,3 +88,32 @@ def test_flip_test_is_off_by_default_and_a_flip_run_never_reuses_a_plain_one(tmp
     evaluate.run_or_reuse("pipeline", str(tmp_path), str(model), out_json, flip)  # reused
     assert len(calls) == 2
     assert "--flip-test" not in calls[0] and calls[1][-1] == "--flip-test"
+
+
+def test_peak_smoothing_defaults_to_the_pair_fusions_and_a_run_with_another_never_reuses(
+        tmp_path, monkeypatch):
+    from transfusion_pose import checkpoint_selection as cs
+    from transfusion_pose import evaluate
+    default = evaluate._parameters().field_default("include/transfusion_pose/pipeline.h",
+                                                   "PairFusionOptions", "subpixel_blur")
+    assert default > 0
+    args = evaluate.build_parser().parse_args(["--models", "m.pt"])
+    assert args.subpixel_blur is None and evaluate.subpixel_blur(args) == default
+    assert cs.decoding_blur("defaults") == default and cs.decoding_blur("official") == 0.0
+    calls = []
+
+    def fake_run(pipeline, part, model, out_json, crop, threads, precision="fp32", extra_args=()):
+        calls.append(list(extra_args))
+        with open(out_json, "w") as f:
+            f.write("{}")
+        return {"frames": 1}, 0.5
+
+    monkeypatch.setattr(evaluate, "run_pipeline", fake_run)
+    model = tmp_path / "m.pt"
+    model.write_bytes(b"x")
+    out_json = str(tmp_path / "part0.json")
+    for blur in (None, None, "0", "0", "2.0"):  # the default, again (reused), raw, again, another
+        argv = ["--models", str(model), "--reuse"] + (["--subpixel-blur", blur] if blur else [])
+        evaluate.run_or_reuse("pipeline", str(tmp_path), str(model), out_json,
+                              evaluate.build_parser().parse_args(argv))
+    assert [c[c.index("--subpixel-blur") + 1] for c in calls] == [repr(float(default)), "0.0", "2.0"]
