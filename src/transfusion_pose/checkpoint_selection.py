@@ -202,24 +202,45 @@ def evaluate_model(model, label, split, decoding, out, args, benchmarks=None):
         return json.load(f)
 
 
+def _scored(rows, digest, blur, **fields):
+    """The ledger row of this file, scored with this peak smoothing, matching `fields`, or None."""
+    return next((r for r in rows if r["md5"] == digest and r["subpixel_blur"] == blur
+                 and all(r[k] == v for k, v in fields.items())), None)
+
+
+def _utc_now():
+    return datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _score_once(model, label, rows, append, match, blur, out, run, metrics, args):
+    """The ledger row of `model` for `match` (a dict of ledger fields) and this peak smoothing,
+    or a new one: run(out) -> results.json's content, metrics(results) -> the row's metrics,
+    appended by append(row). -> (row, whether it is new)."""
+    digest = md5_of(model)
+    known = _scored(rows, digest, blur, **match)
+    if known:
+        return known, False
+    kind, step = model_kind_and_step(read_metadata(model))
+    with ScoringLock(args.exports):
+        results = run(out)
+    row = {"label": label, "kind": kind, "step": step, **match, "md5": digest, "model": model,
+           "subpixel_blur": blur, **metrics(results), "scored_utc": _utc_now()}
+    append(row)
+    return row, True
+
+
 def score(model, label, split, decoding, args, evaluate_fn=evaluate_model):
     """Score `model` unless the ledger has its file for this split and decoding -> ledger row."""
-    digest = md5_of(model)
-    blur = decoding_blur(decoding)
-    for r in read_ledger(args.exports):
-        if (r["md5"] == digest and r["split"] == split and r["decoding"] == decoding
-                and r["subpixel_blur"] == blur):
-            return r
-    kind, step = model_kind_and_step(read_metadata(model))
-    out = os.path.join(args.eval_dir, f"{split}_{decoding}_{label}")
-    with ScoringLock(args.exports):
-        results = evaluate_fn(model, label, split, decoding, out, args)
-    row = {"label": label, "kind": kind, "step": step, "split": split, "decoding": decoding,
-           "md5": digest, "model": model, "subpixel_blur": blur, **row_from_results(results, label),
-           "scored_utc": datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ")}
-    append_ledger(args.exports, row)
-    print(f"{label}: {split} ({decoding}) " + " / ".join(f"{row[f'{b}_mpjpe']:.1f}" for b in KINDS)
-          + f" mm, mean {row['mean']:.2f}", flush=True)
+    row, new = _score_once(
+        model, label, read_ledger(args.exports), lambda r: append_ledger(args.exports, r),
+        {"split": split, "decoding": decoding}, decoding_blur(decoding),
+        os.path.join(args.eval_dir, f"{split}_{decoding}_{label}"),
+        lambda out: evaluate_fn(model, label, split, decoding, out, args),
+        lambda results: row_from_results(results, label), args)
+    if new:
+        print(f"{label}: {split} ({decoding}) "
+              + " / ".join(f"{row[f'{b}_mpjpe']:.1f}" for b in KINDS)
+              + f" mm, mean {row['mean']:.2f}", flush=True)
     return row
 
 
@@ -240,23 +261,16 @@ def read_extras(exports):
 
 def score_extra(model, label, benchmark, split, args, evaluate_fn=evaluate_model):
     """Score `model` on one extra benchmark (defaults) unless extras.csv has its file there."""
-    digest = md5_of(model)
-    blur = decoding_blur("defaults")
-    for r in read_extras(args.exports):
-        if (r["md5"] == digest and r["benchmark"] == benchmark and r["split"] == split
-                and r["subpixel_blur"] == blur):
-            return r
-    kind, step = model_kind_and_step(read_metadata(model))
-    out = os.path.join(args.eval_dir, f"{benchmark}_{split}_{label}")
-    with ScoringLock(args.exports):
-        results = evaluate_fn(model, label, split, "defaults", out, args, benchmarks=[benchmark])
-    row = {"label": label, "kind": kind, "step": step, "benchmark": benchmark, "split": split,
-           "decoding": "defaults", "md5": digest, "model": model, "subpixel_blur": blur,
-           **extra_row_from_results(results, label, benchmark),
-           "scored_utc": datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ")}
-    _append_row(os.path.join(args.exports, EXTRAS), EXTRA_FIELDS, row)
-    print(f"{label}: {benchmark} {split} (defaults) {row['mpjpe']:.1f} mm, wrists "
-          + " / ".join(f"{row[f'{j}_mpjpe']:.0f}" for j in WRISTS) + " mm", flush=True)
+    row, new = _score_once(
+        model, label, read_extras(args.exports),
+        lambda r: _append_row(os.path.join(args.exports, EXTRAS), EXTRA_FIELDS, r),
+        {"benchmark": benchmark, "split": split, "decoding": "defaults"},
+        decoding_blur("defaults"), os.path.join(args.eval_dir, f"{benchmark}_{split}_{label}"),
+        lambda out: evaluate_fn(model, label, split, "defaults", out, args, benchmarks=[benchmark]),
+        lambda results: extra_row_from_results(results, label, benchmark), args)
+    if new:
+        print(f"{label}: {benchmark} {split} (defaults) {row['mpjpe']:.1f} mm, wrists "
+              + " / ".join(f"{row[f'{j}_mpjpe']:.0f}" for j in WRISTS) + " mm", flush=True)
     return row
 
 

@@ -65,8 +65,9 @@ def test_bone_check_defaults_to_the_triangulations_and_the_official_decoding_tur
     assert not official.subpixel and not official.left_right_check
 
 
-def test_flip_test_is_off_by_default_and_a_flip_run_never_reuses_a_plain_one(tmp_path, monkeypatch):
-    from transfusion_pose import evaluate
+def record_pipeline_runs(monkeypatch, evaluate):
+    """Replace evaluate.run_pipeline by a stand-in that writes an empty pose file -> the list of
+    each run's extra offline_pipeline arguments."""
     calls = []
 
     def fake_run(pipeline, part, model, out_json, crop, threads, precision="fp32", extra_args=()):
@@ -76,6 +77,12 @@ def test_flip_test_is_off_by_default_and_a_flip_run_never_reuses_a_plain_one(tmp
         return {"frames": 1}, 0.5
 
     monkeypatch.setattr(evaluate, "run_pipeline", fake_run)
+    return calls
+
+
+def test_flip_test_is_off_by_default_and_a_flip_run_never_reuses_a_plain_one(tmp_path, monkeypatch):
+    from transfusion_pose import evaluate
+    calls = record_pipeline_runs(monkeypatch, evaluate)
     model = tmp_path / "m.pt"
     model.write_bytes(b"x")
     out_json = str(tmp_path / "part0.json")
@@ -100,15 +107,7 @@ def test_peak_smoothing_defaults_to_the_pair_fusions_and_a_run_with_another_neve
     args = evaluate.build_parser().parse_args(["--models", "m.pt"])
     assert args.subpixel_blur is None and evaluate.subpixel_blur(args) == default
     assert cs.decoding_blur("defaults") == default and cs.decoding_blur("official") == 0.0
-    calls = []
-
-    def fake_run(pipeline, part, model, out_json, crop, threads, precision="fp32", extra_args=()):
-        calls.append(list(extra_args))
-        with open(out_json, "w") as f:
-            f.write("{}")
-        return {"frames": 1}, 0.5
-
-    monkeypatch.setattr(evaluate, "run_pipeline", fake_run)
+    calls = record_pipeline_runs(monkeypatch, evaluate)
     model = tmp_path / "m.pt"
     model.write_bytes(b"x")
     out_json = str(tmp_path / "part0.json")
