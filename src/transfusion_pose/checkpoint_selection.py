@@ -66,8 +66,8 @@ def decoding_blur(decoding):
     "defaults" rows scored before the default changed are not comparable with later ones."""
     if decoding != "defaults":
         return 0.0
-    from transfusion_pose.evaluate import subpixel_blur
-    return subpixel_blur(argparse.Namespace(subpixel_blur=None))
+    from transfusion_pose.evaluate import default_subpixel_blur
+    return default_subpixel_blur()
 
 
 def md5_of(path):
@@ -88,15 +88,18 @@ def model_kind_and_step(metadata):
     return "export", provenance.get("step")
 
 
+def metric_cells(metrics):
+    """{METRICS name: value} of one benchmark's evaluate.py metrics (rates in %, mm as they are)."""
+    return {name: round(100 * metrics[key], 2) if name in ("jdr", "collapse") else
+            round(metrics[key], 3) for name, key in METRICS}
+
+
 def row_from_results(results, label):
     """A ledger row's metrics from evaluate.py's results.json (dict) for `label`."""
     row = {}
     for bench in KINDS:
-        metrics = results["results"][bench][label]
-        for name, key in METRICS:
-            value = metrics[key]
-            row[f"{bench}_{name}"] = round(100 * value, 2) if name in ("jdr", "collapse") else \
-                round(value, 3)
+        for name, value in metric_cells(results["results"][bench][label]).items():
+            row[f"{bench}_{name}"] = value
     row["mean"] = round(sum(row[f"{b}_mpjpe"] for b in KINDS) / len(KINDS), 3)
     return row
 
@@ -247,8 +250,7 @@ def score(model, label, split, decoding, args, evaluate_fn=evaluate_model):
 def extra_row_from_results(results, label, benchmark):
     """An extras.csv row's metrics from evaluate.py's results.json for `label` on `benchmark`."""
     m = results["results"][benchmark][label]
-    row = {name: round(100 * m[key], 2) if name in ("jdr", "collapse") else round(m[key], 3)
-           for name, key in METRICS}
+    row = metric_cells(m)
     row["gross"] = round(100 * m["gross_joints"], 2)
     for j in WRISTS:
         row[f"{j}_mpjpe"] = round(m["mpjpe_per_joint_mm"][JOINTS.index(j)], 3)
@@ -371,6 +373,11 @@ def watch(args, evaluate_fn=evaluate_model, polls=None):
     return 0
 
 
+def by_step(row):
+    """Sort key: the exports by step, then the rows without one (averages of none, the shipped)."""
+    return row["step"] is None, row["step"] or 0, row["label"]
+
+
 def report(args):
     rows = read_ledger(args.exports)
     shipped_md5 = md5_of(args.shipped) if args.shipped and os.path.isfile(args.shipped) else None
@@ -388,14 +395,13 @@ def report(args):
                 and r["subpixel_blur"] == decoding_blur(decoding)]
         if test:
             print(f"test split, {decoding}:")
-            for r in sorted(test, key=lambda r: (r["step"] is None, r["step"] or 0, r["label"])):
+            for r in sorted(test, key=by_step):
                 print(card_row(r))
     extras = [r for r in read_extras(args.exports) if r["subpixel_blur"] == blur]
     for benchmark in sorted({r["benchmark"] for r in extras}):
         print(f"{benchmark}, test split, defaults, not in the rule (MPJPE / hidden joints mm / "
               f"JDR % / L/R collapse % | joints > {GROSS_MM:g} mm % | wrists mm):")
-        for r in sorted((r for r in extras if r["benchmark"] == benchmark),
-                        key=lambda r: (r["step"] is None, r["step"] or 0, r["label"])):
+        for r in sorted((r for r in extras if r["benchmark"] == benchmark), key=by_step):
             print(extra_card_row(r))
     if best is None:
         print("no candidate scored yet")

@@ -462,11 +462,12 @@ def subpixel_blur(args):
     PairFusionOptions, where the nodelets take it from too)."""
     if getattr(args, "subpixel_blur", None) is not None:
         return float(args.subpixel_blur)
-    return _default_subpixel_blur()
+    return default_subpixel_blur()
 
 
 @functools.lru_cache(maxsize=None)
-def _default_subpixel_blur():
+def default_subpixel_blur():
+    """PairFusionOptions::subpixel_blur's initialiser (read once per process)."""
     return float(_parameters().field_default("include/transfusion_pose/pipeline.h",
                                              "PairFusionOptions", "subpixel_blur"))
 

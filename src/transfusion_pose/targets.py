@@ -20,13 +20,14 @@ HEATMAP_SIGMA = 2.0
 HEATMAP_STRIDE = 4
 
 
-def gaussian_window(sigma=HEATMAP_SIGMA):
-    """(2r+1, 2r+1) float32 Gaussian with peak 1 at the centre, r = 3*sigma (official tmp_size)."""
+def gaussian_window(sigma=HEATMAP_SIGMA, offset=(0.0, 0.0)):
+    """(2r+1, 2r+1) float32 Gaussian, r = 3*sigma (official tmp_size), its centre `offset` (x, y)
+    cells from the window's centre (0: peak 1 at the centre, the official target)."""
     if not sigma > 0:
         raise ValueError(f"sigma: expected a positive number, got {sigma}")
     radius = int(3 * sigma)
-    x = np.arange(2 * radius + 1, dtype=np.float32)
-    y = x[:, None]
+    x = np.arange(2 * radius + 1, dtype=np.float32) - np.float32(offset[0])
+    y = np.arange(2 * radius + 1, dtype=np.float32)[:, None] - np.float32(offset[1])
     return np.exp(-((x - radius) ** 2 + (y - radius) ** 2) / (2 * sigma ** 2)).astype(np.float32)
 
 
@@ -93,10 +94,7 @@ def heatmap_targets(joints_crop, image_size, stride=HEATMAP_STRIDE, sigma=HEATMA
             continue
         hx0, hx1 = max(0, x0), min(size, x1)
         hy0, hy1 = max(0, y0), min(size, y1)
-        if unbiased:
-            gx = np.exp(-(np.arange(hx0, hx1) - joints[c, 0] / stride) ** 2 / (2 * sigma ** 2))
-            gy = np.exp(-(np.arange(hy0, hy1) - joints[c, 1] / stride) ** 2 / (2 * sigma ** 2))
-            target[c, hy0:hy1, hx0:hx1] = (gy[:, None] * gx[None, :]).astype(np.float32)
-        else:
-            target[c, hy0:hy1, hx0:hx1] = window[hy0 - y0:hy1 - y0, hx0 - x0:hx1 - x0]
+        w = gaussian_window(sigma, (joints[c, 0] / stride - mu_x, joints[c, 1] / stride - mu_y)) \
+            if unbiased else window
+        target[c, hy0:hy1, hx0:hx1] = w[hy0 - y0:hy1 - y0, hx0 - x0:hx1 - x0]
     return target, weight

@@ -375,11 +375,11 @@ class DatasetStream(torch.utils.data.IterableDataset):
             torch.set_num_threads(1)
         cv2.setNumThreads(1)
         supervised = supervised_channels(a.channels, a.supervise_all_channels)
+        unbiased = getattr(a, "unbiased_targets", False)
         step = self.start_step + wid
         while True:
             yield collate([make_example(self.dataset.views(self.item(step * a.batch_size + k)),
-                                        a.image_size, a.gpe_frame, supervised,
-                                        getattr(a, "unbiased_targets", False))
+                                        a.image_size, a.gpe_frame, supervised, unbiased)
                            for k in range(a.batch_size)])
             step += nworkers
 
