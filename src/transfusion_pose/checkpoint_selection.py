@@ -1,27 +1,32 @@
 """Choosing the checkpoint to ship, as the model card does it (models/MODEL_CARD.md, History).
 
 Every export of a long run is scored on the selection split (other worlds of the three
-benchmark kinds; the test split is reported, never used to choose). The shipped model is
-replaced only when a candidate's mean MPJPE over the three kinds is at least --margin (1 mm)
-lower than the shipped model's: neighbouring exports differ by 2-4 mm, and each replacement adds
-about 25 MB to the git history.
+benchmark kinds and of the --rule-extras benchmarks, gestures_h36m by default; the test split is
+reported, never used to choose). The shipped model is replaced only when a candidate's mean MPJPE
+over those benchmarks is at least --margin (1 mm) lower than the shipped model's and none of them
+is more than --margin worse: neighbouring exports differ by 2-4 mm, each replacement adds about
+25 MB to the git history, and a gain on held arm postures must not pay for a loss elsewhere.
+`--rule-extras none` is the rule of sessions 12-24 (the mean of the three kinds, no test
+per benchmark).
 
   watch   score --shipped once, then copy each export of --run (its model_latest.pt at a
           multiple of --every steps) to --exports/TAG_STEP.pt, score it, add it to the ledger;
           an export overwritten before the watch copied it is made again from the run's
           checkpoint of its step;
           --test-every N also scores the test split (defaults and the official decoding) at
-          multiples of N, for the card; --extra-benchmarks scores other benchmarks (e.g.
-          gestures_h36m) on their test split for the record, never for the rule
+          multiples of N, for the card; the --rule-extras benchmarks are scored on their
+          selection split, --extra-benchmarks (e.g. gestures_h36m) on their test split for the
+          record
   score   the same for given models (weight averages, the shipped file)
   report  the ranking, the rule's verdict against --shipped, card table rows and a plot
   curve-rows
           the rows of docs/long_run_curve.csv for a run's exports: the test split with the
           official decoding from the ledger, val PCK from the run's val.csv
 
-The ledger (--exports/scores.csv) has one row per (model file, split, decoding); a model file is
-known by its MD5, so a copy or a rename is not scored twice. The extra benchmarks have their own
-ledger (--exports/extras.csv), one row per (model file, benchmark, split), with the wrists' error. Evaluations take a lock in
+The ledger (--exports/scores.csv) has one row per (model file, split, decoding) of the three
+kinds; a model file is known by its MD5, so a copy or a rename is not scored twice. The other
+benchmarks have their own ledger (--exports/extras.csv), one row per (model file, benchmark,
+split), with the wrists' error; the rule joins their selection rows. Evaluations take a lock in
 --exports, so a `score` beside a `watch` waits instead of sharing the cores with it.
 """
 import argparse
@@ -41,6 +46,10 @@ from transfusion_pose.export import read_metadata
 from transfusion_pose.skeleton import JOINTS
 
 MARGIN_MM = 1.0
+# Benchmarks besides the three kinds whose selection split enters the rule (session 25): the held
+# arm postures the issue asks to teach, on which the chain since session 23 and the shipped file
+# differ most (MODEL_CARD.md, History).
+RULE_EXTRAS = ("gestures_h36m",)
 LEDGER = "scores.csv"
 KINDS = sorted(DEFAULT_BENCHMARKS)  # h36m_s9, synth_seen, synth_unseen
 METRICS = (("mpjpe", "mpjpe_mm"), ("hidden", "mpjpe_hidden_joints_mm"), ("jdr", "jdr"),
@@ -154,21 +163,60 @@ def selection_rows(rows, blur=None):
             and (blur is None or r.get("subpixel_blur", 0.0) == blur)]
 
 
-def verdict(rows, shipped_md5, margin=MARGIN_MM, blur=None):
+def rule_rows(rows, extras=(), blur=None, rule_extras=()):
+    """The selection rows (selection_rows) as copies with each rule extra's selection MPJPE
+    (`BENCH_mpjpe`, from the extras ledger rows of the same file and smoothing; None when not
+    scored) and `rule_mean`, the mean over the three kinds and the extras (None when one is
+    missing)."""
+    out = []
+    for r in selection_rows(rows, blur):
+        r = dict(r)
+        for b in rule_extras:
+            e = _scored(extras, r["md5"], r["subpixel_blur"], benchmark=b, split="selection",
+                        decoding="defaults")
+            r[f"{b}_mpjpe"] = float(e["mpjpe"]) if e else None
+        if rule_extras:
+            values = [float(r[f"{b}_mpjpe"]) if r[f"{b}_mpjpe"] is not None else None
+                      for b in (*KINDS, *rule_extras)]
+            r["rule_mean"] = None if None in values else round(sum(values) / len(values), 3)
+        else:
+            r["rule_mean"] = float(r["mean"])
+        out.append(r)
+    return out
+
+
+def verdict(rows, shipped_md5, margin=MARGIN_MM, blur=None, extras=(), rule_extras=()):
     """-> (best candidate row or None, shipped row or None, whether the rule ships the candidate)
-    over the ledger's selection rows with the defaults (scored with the peak smoothing `blur`)."""
-    rows = selection_rows(rows, blur)
+    over the ledger's selection rows with the defaults (scored with the peak smoothing `blur`),
+    joined with the `rule_extras` benchmarks' selection rows of `extras` (rule_rows). A candidate
+    ships when its rule mean is at least `margin` under the shipped model's and no benchmark of the
+    rule is more than `margin` worse; the best is the lowest rule mean among those that pass the
+    second test (else among all), candidates without a score on every benchmark are left out."""
+    rows = rule_rows(rows, extras, blur, rule_extras)
     shipped = next((r for r in rows if r["md5"] == shipped_md5), None)
-    candidates = sorted((r for r in rows if r["md5"] != shipped_md5), key=lambda r: r["mean"])
-    best = candidates[0] if candidates else None
-    ships = best is not None and (shipped is None or best["mean"] <= shipped["mean"] - margin)
+    candidates = sorted((r for r in rows if r["md5"] != shipped_md5 and r["rule_mean"] is not None),
+                        key=lambda r: r["rule_mean"])
+    benches = (*KINDS, *rule_extras) if rule_extras else ()
+
+    def no_worse(r):
+        return (shipped is None or shipped["rule_mean"] is None
+                or all(float(r[f"{b}_mpjpe"]) <= float(shipped[f"{b}_mpjpe"]) + margin
+                       for b in benches))
+    fair = [r for r in candidates if no_worse(r)]
+    best = (fair or candidates or [None])[0]
+    ships = best is not None and no_worse(best) and (
+        shipped is None or (shipped["rule_mean"] is not None
+                            and best["rule_mean"] <= shipped["rule_mean"] - margin))
     return best, shipped, ships
 
 
-def card_row(row, bold=False):
-    """The card's table row: MPJPE / hidden joints mm / JDR % / L/R collapse % per kind, mean."""
+def card_row(row, bold=False, rule_extras=()):
+    """The card's table row: MPJPE / hidden joints mm / JDR % / L/R collapse % per kind, mean;
+    with `rule_extras` (a rule_rows row) also their MPJPE and the rule's mean."""
     cells = [" / ".join(f"{float(row[f'{b}_{m}']):.1f}" for m, _ in METRICS) for b in KINDS]
     cells.append(f"{float(row['mean']):.1f}")
+    for key in [f"{b}_mpjpe" for b in rule_extras] + (["rule_mean"] if rule_extras else []):
+        cells.append("-" if row[key] is None else f"{float(row[key]):.1f}")
     if bold:
         cells = [f"**{c}**" for c in cells]
     return f"| {row['label']} | " + " | ".join(cells) + " |"
@@ -276,6 +324,15 @@ def score_extra(model, label, benchmark, split, args, evaluate_fn=evaluate_model
     return row
 
 
+def score_for_rule(model, label, args, evaluate_fn=evaluate_model):
+    """What the rule reads of `model`: the three kinds' and the rule extras' selection split (the
+    latter under the label the ledger knows the file by). -> the ledger's label"""
+    label = score(model, label, "selection", "defaults", args, evaluate_fn)["label"]
+    for benchmark in args.rule_extras:
+        score_extra(model, label, benchmark, "selection", args, evaluate_fn)
+    return label
+
+
 def extra_card_row(row):
     """| label | MPJPE / hidden joints mm / JDR % / L/R collapse % | joints > 150 mm % | wrists mm |"""
     metrics = " / ".join(f"{float(row[m]):.1f}" for m, _ in METRICS)
@@ -352,15 +409,14 @@ def watch(args, evaluate_fn=evaluate_model, polls=None):
     """Score each new export of --run as it comes; `polls` bounds the loop (tests)."""
     seen, n = set(), 0
     if args.shipped and os.path.isfile(args.shipped):  # the rule's reference, once per file
-        score(args.shipped, "shipped", "selection", "defaults", args, evaluate_fn)
+        score_for_rule(args.shipped, "shipped", args, evaluate_fn)
         for benchmark in args.extra_benchmarks:
             score_extra(args.shipped, "shipped", benchmark, "test", args, evaluate_fn)
     while polls is None or n < polls:
         n += 1
         got = new_exports(args.run, args.exports, args.tag, args.every, seen)
         for path, step in got:
-            label = f"{args.tag}_{step}"
-            score(path, label, "selection", "defaults", args, evaluate_fn)
+            label = score_for_rule(path, f"{args.tag}_{step}", args, evaluate_fn)
             if args.test_every and step % args.test_every == 0:
                 for decoding in DECODINGS:
                     score(path, label, "test", decoding, args, evaluate_fn)
@@ -382,14 +438,19 @@ def report(args):
     rows = read_ledger(args.exports)
     shipped_md5 = md5_of(args.shipped) if args.shipped and os.path.isfile(args.shipped) else None
     blur = decoding_blur("defaults")  # rows scored with other defaults are not compared
-    best, shipped, ships = verdict(rows, shipped_md5, args.margin, blur)
-    selection = sorted(selection_rows(rows, blur), key=lambda r: r["mean"])
+    extras = [r for r in read_extras(args.exports) if r["subpixel_blur"] == blur]
+    rule_extras = tuple(args.rule_extras)
+    best, shipped, ships = verdict(rows, shipped_md5, args.margin, blur, extras, rule_extras)
+    selection = sorted(rule_rows(rows, extras, blur, rule_extras),
+                       key=lambda r: (r["rule_mean"] is None, r["rule_mean"] or 0.0))
     print(f"selection split, defaults (subpixel_blur {blur:g}; MPJPE / hidden joints mm / JDR % / "
-          f"L/R collapse %):")
-    print("| model | " + " | ".join(KINDS) + " | mean |")
-    print("|---|" + "---|" * (len(KINDS) + 1))
+          f"L/R collapse %; the rule's mean over {', '.join((*KINDS, *rule_extras))}):")
+    columns = [*KINDS, "mean"] + ([*rule_extras, "rule mean"] if rule_extras else [])
+    print("| model | " + " | ".join(columns) + " |")
+    print("|---|" + "---|" * len(columns))
     for r in selection:
-        print(card_row(r, bold=r is best and ships))
+        print(card_row(r, bold=best is not None and r["md5"] == best["md5"] and ships,
+                       rule_extras=rule_extras))
     for decoding in DECODINGS:
         test = [r for r in rows if r["split"] == "test" and r["decoding"] == decoding
                 and r["subpixel_blur"] == decoding_blur(decoding)]
@@ -397,25 +458,31 @@ def report(args):
             print(f"test split, {decoding}:")
             for r in sorted(test, key=by_step):
                 print(card_row(r))
-    extras = [r for r in read_extras(args.exports) if r["subpixel_blur"] == blur]
-    for benchmark in sorted({r["benchmark"] for r in extras}):
-        print(f"{benchmark}, test split, defaults, not in the rule (MPJPE / hidden joints mm / "
+    for benchmark, split in sorted({(r["benchmark"], r["split"]) for r in extras}):
+        role = ("in the rule" if split == "selection" and benchmark in rule_extras
+                else "not in the rule")
+        print(f"{benchmark}, {split} split, defaults, {role} (MPJPE / hidden joints mm / "
               f"JDR % / L/R collapse % | joints > {GROSS_MM:g} mm % | wrists mm):")
-        for r in sorted((r for r in extras if r["benchmark"] == benchmark), key=by_step):
+        for r in sorted((r for r in extras if (r["benchmark"], r["split"]) == (benchmark, split)),
+                        key=by_step):
             print(extra_card_row(r))
     if best is None:
         print("no candidate scored yet")
-    elif shipped is None:
-        print(f"best candidate {best['label']} ({best['mean']:.2f} mm); the shipped model is not "
-              f"scored (score --models {args.shipped})")
+    elif shipped is None or shipped["rule_mean"] is None:
+        print(f"best candidate {best['label']} ({best['rule_mean']:.2f} mm); the shipped model is "
+              f"not scored (score --models {args.shipped})")
     else:
-        print(f"best candidate {best['label']} {best['mean']:.2f} mm against the shipped "
-              f"{shipped['label']} {shipped['mean']:.2f} mm: "
+        print(f"best candidate {best['label']} {best['rule_mean']:.2f} mm against the shipped "
+              f"{shipped['label']} {shipped['rule_mean']:.2f} mm: "
               + ("ship it" if ships else f"keep the shipped model (needs <= "
-                 f"{shipped['mean'] - args.margin:.2f})"), flush=True)
-    if selection:
+                 f"{shipped['rule_mean'] - args.margin:.2f}, no benchmark more than "
+                 f"{args.margin:g} mm worse)"), flush=True)
+    plotted = [r for r in selection if r["rule_mean"] is not None]
+    if plotted:
         from transfusion_pose.plots import plot_selection
-        plot_selection(selection, shipped, args.margin, os.path.join(args.exports, "selection.png"))
+        plot_selection(plotted, shipped if shipped and shipped["rule_mean"] is not None else None,
+                       args.margin, os.path.join(args.exports, "selection.png"),
+                       benchmarks=(*KINDS, *rule_extras))
     return 0
 
 
@@ -458,6 +525,17 @@ def append_curve_rows(path, rows):
     return len(new)
 
 
+def _benchmark_list(text):
+    """--rule-extras: 'none' or comma-separated benchmark names other than the three kinds."""
+    names = [] if text == "none" else text.split(",")
+    allowed = sorted(set(BENCHMARKS) - set(KINDS))
+    bad = [n for n in names if n not in allowed]
+    if bad:
+        raise argparse.ArgumentTypeError(f"{','.join(bad)}: expected 'none' or names of "
+                                         f"{', '.join(allowed)}")
+    return names
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="select_checkpoint.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -470,13 +548,17 @@ def build_parser():
     p.add_argument("--eval-dir", default="runs/eval", help="evaluate.py --out folders go here")
     p.add_argument("--bench-dir", default=None, help="evaluate.py --bench-dir (default: its own)")
     p.add_argument("--threads", type=int, default=1, help="inference threads (beside a training run: 1)")
+    p.add_argument("--rule-extras", type=_benchmark_list, default=list(RULE_EXTRAS),
+                   metavar="NAME[,NAME]",
+                   help="benchmarks whose selection split the rule reads besides the three kinds, "
+                   f"comma-separated (default {','.join(RULE_EXTRAS)}; 'none': sessions 12-24's rule)")
     sub = p.add_subparsers(dest="command", required=True)
 
     def add_extras(parser):
         parser.add_argument("--extra-benchmarks", nargs="+", default=[],
                             choices=sorted(set(BENCHMARKS) - set(KINDS)),
                             help="also these benchmarks' test split (defaults) into extras.csv, "
-                            "for the record; the rule never reads them")
+                            "for the record; the rule never reads a test split")
     w = sub.add_parser("watch", help="score each export of a run as it comes")
     w.add_argument("--run", required=True, help="the training run's --out folder")
     w.add_argument("--tag", required=True, help="file and label prefix of this session's exports")
@@ -541,7 +623,7 @@ def main(argv=None):
             if read_metadata(m) is None:
                 raise ValueError(f"--models: {m} is not an exported model")
         for model, label in zip(args.models, labels):
-            score(model, label, "selection", "defaults", args)
+            label = score_for_rule(model, label, args)
             if args.test:
                 for decoding in DECODINGS:
                     score(model, label, "test", decoding, args)

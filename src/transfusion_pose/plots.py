@@ -165,20 +165,25 @@ def plot_long_run(csv_path, out_png, target_mpjpe=80.0, target_collapse=5.0,
     return out_png
 
 
-def plot_selection(rows, shipped, margin, out_png):
-    """Selection-split means of a run's exports and averages (ledger rows of
-    checkpoint_selection) over the training step, with the shipped model and the rule's line."""
+def plot_selection(rows, shipped, margin, out_png, benchmarks=None):
+    """Selection-split means of a run's exports and averages (checkpoint_selection.rule_rows)
+    over the training step, with the shipped model and the rule's line; `benchmarks` names what
+    the rule's mean is over (the axis label)."""
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for kind, style, label in (("export", "o-", "exports"),
                                ("average", "s", "averages (at their newest member's step)")):
-        pts = sorted((r["step"], r["mean"]) for r in rows if r["kind"] == kind and r["step"] is not None)
+        pts = sorted((r["step"], r["rule_mean"]) for r in rows
+                     if r["kind"] == kind and r["step"] is not None)
         if pts:
             ax.plot(*zip(*pts), style, label=label)
     if shipped is not None:
-        ax.axhline(shipped["mean"], color="k", label=f"shipped ({shipped['label']})")
-        ax.axhline(shipped["mean"] - margin, color="k", ls="--", label=f"shipped - {margin:g} mm")
+        ax.axhline(shipped["rule_mean"], color="k", label=f"shipped ({shipped['label']})")
+        ax.axhline(shipped["rule_mean"] - margin, color="k", ls="--",
+                   label=f"shipped - {margin:g} mm")
     ax.set_xlabel("training step")
-    ax.set_ylabel("selection MPJPE, mean of the 3 kinds (mm)")
+    ax.set_ylabel("selection MPJPE, the rule's mean (mm)")
+    if benchmarks:
+        ax.set_title("mean of " + ", ".join(benchmarks), fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

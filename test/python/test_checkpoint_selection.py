@@ -33,15 +33,84 @@ def test_the_rule_needs_the_margin():
     shipped = ledger_row("shipped", 64.24)
     near = ledger_row("s16_17000", 63.5)
     best, ref, ships = cs.verdict([shipped, near], "shipped")
-    assert best is near and ref is shipped and not ships  # 0.74 mm under: noise
+    assert best["label"] == "s16_17000" and ref["label"] == "shipped" and not ships  # noise
     far = ledger_row("s16_18000", 63.2)
     test_only = ledger_row("s16_19000", 50.0, split="test")  # the test split never chooses
     official = ledger_row("s16_19500", 50.0, decoding="official")
     best, _, ships = cs.verdict([shipped, near, far, test_only, official], "shipped")
-    assert best is far and ships
+    assert best["label"] == "s16_18000" and ships
     assert cs.verdict([shipped, far], "shipped", margin=2.0)[2] is False
     assert cs.verdict([near], None)[2] is True  # nothing shipped to beat
-    assert cs.verdict([shipped], "shipped") == (None, shipped, False)
+    best, ref, ships = cs.verdict([shipped], "shipped")
+    assert best is None and ref["label"] == "shipped" and not ships
+
+
+def test_the_rule_with_the_postures_needs_the_margin_and_no_loss_elsewhere():
+    """Sessions 25 on: the mean over the three kinds and gestures_h36m's selection split, at least
+    the margin lower, and no benchmark more than the margin worse."""
+    g = "gestures_h36m"
+
+    def row(label, kinds, postures):
+        r = {**ledger_row(label, 0.0), "subpixel_blur": 1.0,
+             **cs.row_from_results(results_for(label, dict(zip(cs.KINDS, kinds))), label)}
+        extra = {"md5": label, "subpixel_blur": 1.0, "benchmark": g, "split": "selection",
+                 "decoding": "defaults", "mpjpe": postures}
+        return r, extra
+    shipped, e_shipped = row("shipped", (44.0, 39.3, 39.3), 61.0)
+    better, e_better = row("s25_1000", (43.8, 38.0, 39.0), 50.0)  # better everywhere
+    trade, e_trade = row("s25_1500", (45.5, 37.0, 37.0), 40.0)  # h36m_s9 1.5 mm worse
+    unscored, _ = row("s25_2000", (30.0, 30.0, 30.0), 0.0)  # no posture score: not a candidate
+    rows, extras = [shipped, better, trade, unscored], [e_shipped, e_better, e_trade]
+    stale = {**e_better, "split": "test", "mpjpe": 10.0}  # a test-split row never counts
+    best, ref, ships = cs.verdict(rows, "shipped", blur=1.0, extras=extras + [stale],
+                                  rule_extras=(g,))
+    assert best["label"] == "s25_1000" and ships  # s25_1500 has the lower mean, but a loss
+    assert best["rule_mean"] == pytest.approx((43.8 + 38.0 + 39.0 + 50.0) / 4)
+    assert ref["rule_mean"] == pytest.approx((44.0 + 39.3 + 39.3 + 61.0) / 4)
+    best, _, ships = cs.verdict([shipped, trade], "shipped", blur=1.0,
+                                extras=[e_shipped, e_trade], rule_extras=(g,))
+    assert best["label"] == "s25_1500" and not ships
+    # The three kinds alone (sessions 12-24): s25_1000's mean is only 0.6 mm lower, and the trade
+    # ships, its 1.5 mm loss on h36m_s9 unchecked.
+    best, _, ships = cs.verdict([shipped, better, trade], "shipped", blur=1.0, extras=extras)
+    assert best["label"] == "s25_1500" and ships
+    assert not cs.verdict([shipped, better], "shipped", blur=1.0, extras=extras)[2]
+    table = cs.card_row(cs.rule_rows([better], extras, 1.0, (g,))[0], rule_extras=(g,))
+    assert table.endswith("| 40.3 | 50.0 | 42.7 |")
+    assert cs.card_row(cs.rule_rows([unscored], extras, 1.0, (g,))[0],
+                       rule_extras=(g,)).endswith("| 30.0 | - | - |")
+
+
+def test_watch_scores_the_rule_extras_on_their_selection_split(tmp_path, capsys):
+    run, exports = tmp_path / "run", tmp_path / "exports"
+    run.mkdir()
+    exports.mkdir()
+    shipped = tmp_path / "shipped.pt"
+    export(shipped, 16000, seed=9)
+    export(run / "model_latest.pt", 500)
+    calls = []
+
+    def fake_evaluate(model, label, split, decoding, out, args, benchmarks=None):
+        calls.append((label, split, tuple(benchmarks or ())))
+        if not benchmarks:  # the three kinds: the candidate 0.5 mm better
+            return results_for(label, {b: 40.0 if label == "t_500" else 40.5 for b in cs.KINDS})
+        m = {"mpjpe_mm": 50.0 if label == "t_500" else 60.0, "mpjpe_hidden_joints_mm": 80.0,
+             "jdr": 0.5, "lr_collapse": 0.0, "gross_joints": 0.05,
+             "mpjpe_per_joint_mm": [40.0] * len(JOINTS)}
+        return {"results": {"gestures_h36m": {label: m}}}
+
+    args = cs.build_parser().parse_args(
+        ["--exports", str(exports), "--shipped", str(shipped), "--eval-dir", str(tmp_path / "eval"),
+         "watch", "--run", str(run), "--tag", "t", "--poll", "0", "--test-every", "0"])
+    assert args.rule_extras == ["gestures_h36m"]  # the default
+    cs.watch(args, fake_evaluate, polls=1)
+    assert calls == [("shipped", "selection", ()), ("shipped", "selection", ("gestures_h36m",)),
+                     ("t_500", "selection", ()), ("t_500", "selection", ("gestures_h36m",))]
+    out = capsys.readouterr().out
+    assert "gestures_h36m, selection split, defaults, in the rule" in out
+    assert "| t_500 | **40.0" in out and "| **40.0** | **50.0** | **42.5** |" in out
+    assert "best candidate t_500 42.50 mm against the shipped shipped 45.38 mm: ship it" in out
+    assert (exports / "selection.png").stat().st_size > 0
 
 
 def test_ledger_row_and_card_row():
@@ -83,7 +152,8 @@ def test_watch_scores_each_export_once(tmp_path, capsys):
     def args_for(*extra):
         return cs.build_parser().parse_args(
             ["--exports", str(exports), "--shipped", str(shipped), "--eval-dir", str(tmp_path / "eval"),
-             "watch", "--run", str(run), "--tag", "t", "--poll", "0", *extra])
+             "--rule-extras", "none", "watch", "--run", str(run), "--tag", "t", "--poll", "0",
+             *extra])
     os.makedirs(exports)
     export(run / "model_latest.pt", 500)
     assert cs.watch(args_for(), fake_evaluate, polls=1) == 0
@@ -112,8 +182,8 @@ def test_watch_scores_each_export_once(tmp_path, capsys):
 
     # A copy of a scored file under another name is known by its content.
     shutil.copyfile(exports / "t_500.pt", tmp_path / "again.pt")
-    args = cs.build_parser().parse_args(["--exports", str(exports), "score", "--models",
-                                         str(tmp_path / "again.pt")])
+    args = cs.build_parser().parse_args(["--exports", str(exports), "--rule-extras", "none",
+                                         "score", "--models", str(tmp_path / "again.pt")])
     assert cs.score(str(tmp_path / "again.pt"), "again", "selection", "defaults", args,
                     fake_evaluate)["label"] == "t_500"
     assert len(calls) == 5
@@ -140,7 +210,7 @@ def test_watch_exports_a_missed_step_again_from_its_checkpoint(tmp_path, capsys)
 
     args = cs.build_parser().parse_args(
         ["--exports", str(exports), "--shipped", str(tmp_path / "none.pt"), "--eval-dir",
-         str(tmp_path / "eval"), "watch", "--test-every", "0", "--run",
+         str(tmp_path / "eval"), "--rule-extras", "none", "watch", "--test-every", "0", "--run",
          str(run), "--tag", "t", "--poll", "0"])
     cs.watch(args, fake_evaluate, polls=3)
     assert calls == ["t_500", "t_1000"]  # 1500 has no checkpoint left: named, not scored
@@ -240,8 +310,8 @@ def test_extra_benchmarks_are_recorded_beside_the_rule(tmp_path, capsys):
 
     args = cs.build_parser().parse_args(
         ["--exports", str(exports), "--shipped", str(shipped), "--eval-dir", str(tmp_path / "eval"),
-         "watch", "--run", str(run), "--tag", "t", "--poll", "0", "--test-every", "0",
-         "--extra-benchmarks", "gestures_h36m"])
+         "--rule-extras", "none", "watch", "--run", str(run), "--tag", "t", "--poll", "0",
+         "--test-every", "0", "--extra-benchmarks", "gestures_h36m"])
     cs.watch(args, fake_evaluate, polls=1)
     assert calls == [("shipped", "selection", ()), ("shipped", "test", ("gestures_h36m",)),
                      ("t_500", "selection", ()), ("t_500", "test", ("gestures_h36m",))]
@@ -259,6 +329,8 @@ def test_extra_benchmarks_are_recorded_beside_the_rule(tmp_path, capsys):
     with pytest.raises(SystemExit):  # a rule benchmark is not an extra one
         cs.build_parser().parse_args(["score", "--models", "m.pt", "--extra-benchmarks",
                                        "h36m_s9"])
+    with pytest.raises(SystemExit):
+        cs.build_parser().parse_args(["--rule-extras", "gestures_h36m,h36m_s9", "report"])
 
 
 def test_rows_of_other_decoding_defaults_are_scored_again_and_never_compared(tmp_path, monkeypatch,
@@ -288,7 +360,8 @@ def test_rows_of_other_decoding_defaults_are_scored_again_and_never_compared(tmp
         return results_for(label, {b: 41.0 for b in cs.KINDS})
 
     args = cs.build_parser().parse_args(["--exports", str(exports), "--shipped", str(shipped),
-                                         "--eval-dir", str(tmp_path / "eval"), "report"])
+                                         "--eval-dir", str(tmp_path / "eval"), "--rule-extras",
+                                         "none", "report"])
     row = cs.score(str(shipped), "shipped", "selection", "defaults", args, fake_evaluate)
     assert calls == ["shipped"] and row["subpixel_blur"] == 1.0
     rows = cs.read_ledger(str(exports))
