@@ -42,8 +42,9 @@ def test_union_mirror_is_the_h36m_flip_pairs_on_the_union_channels():
     assert all(m[m[c]] == c for c in range(len(m)))
     for a, b in FLIP_PAIRS:
         assert m[UNION_TO_H36M[a]] == UNION_TO_H36M[b]
-    # The C++ unionMirror() (src/core/flip_test.cpp) has the same table.
-    assert m == [0, 4, 5, 6, 1, 2, 3, 7, 8, 9, 10, 11, 12, 13, 17, 18, 19, 14, 15, 16]
+    # The C++ unionMirror() (src/core/flip_test.cpp) has the same table: the shared parity
+    # fixture's "union_mirror" pins both (test_parity.py, test/core/test_parity.cpp).
+    assert m != list(range(len(m)))
 
 
 def test_the_mirrored_sample_is_the_plain_example_mirrored():
