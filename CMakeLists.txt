@@ -59,7 +59,10 @@ if(TP_NODELET_SOURCES)
 endif()
 
 # Command-line tools (offline_pipeline, benchmark_network, ...): one executable per file, in the
-# devel lib dir so `rosrun transfusion_pose <tool>` finds them.
+# devel lib dir so `rosrun transfusion_pose <tool>` finds them. rosrun skips every path under
+# <package>/build/, so with scripts/setup.sh's in-tree devel space (build/devel) the tools are
+# also linked from <package>/bin/ (git-ignored); a catkin workspace needs no link.
+string(FIND "${CATKIN_DEVEL_PREFIX}/" "${PROJECT_SOURCE_DIR}/build/" TP_DEVEL_IN_TREE)
 file(GLOB TP_TOOL_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/tools/*.cpp)
 foreach(tool_source ${TP_TOOL_SOURCES})
   get_filename_component(tool ${tool_source} NAME_WE)
@@ -71,6 +74,12 @@ foreach(tool_source ${TP_TOOL_SOURCES})
   set_target_properties(${tool} PROPERTIES RUNTIME_OUTPUT_DIRECTORY
                         ${CATKIN_DEVEL_PREFIX}/${CATKIN_PACKAGE_BIN_DESTINATION})
   install(TARGETS ${tool} RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+  if(TP_DEVEL_IN_TREE EQUAL 0)
+    add_custom_command(TARGET ${tool} POST_BUILD
+                       COMMAND ${CMAKE_COMMAND} -E make_directory ${PROJECT_SOURCE_DIR}/bin
+                       COMMAND ${CMAKE_COMMAND} -E create_symlink $<TARGET_FILE:${tool}>
+                               ${PROJECT_SOURCE_DIR}/bin/${tool})
+  endif()
 endforeach()
 
 if(CATKIN_ENABLE_TESTING)
