@@ -81,23 +81,33 @@ def test_the_rule_with_the_postures_needs_the_margin_and_no_loss_elsewhere():
                        rule_extras=(g,)).endswith("| 30.0 | - | - |")
 
 
-def test_watch_scores_the_rule_extras_on_their_selection_split(tmp_path, capsys):
+def run_with_one_export(tmp_path):
+    """-> (run folder with the export of step 500, empty exports folder, a shipped export)."""
     run, exports = tmp_path / "run", tmp_path / "exports"
     run.mkdir()
     exports.mkdir()
     shipped = tmp_path / "shipped.pt"
     export(shipped, 16000, seed=9)
     export(run / "model_latest.pt", 500)
+    return run, exports, shipped
+
+
+def postures_results(label, mpjpe, per_joint):
+    """evaluate.py's results.json content for one label on gestures_h36m."""
+    return {"results": {"gestures_h36m": {label: {
+        "mpjpe_mm": mpjpe, "mpjpe_hidden_joints_mm": 80.0, "jdr": 0.5, "lr_collapse": 0.002,
+        "gross_joints": 0.061, "mpjpe_per_joint_mm": per_joint}}}}
+
+
+def test_watch_scores_the_rule_extras_on_their_selection_split(tmp_path, capsys):
+    run, exports, shipped = run_with_one_export(tmp_path)
     calls = []
 
     def fake_evaluate(model, label, split, decoding, out, args, benchmarks=None):
         calls.append((label, split, tuple(benchmarks or ())))
         if not benchmarks:  # the three kinds: the candidate 0.5 mm better
             return results_for(label, {b: 40.0 if label == "t_500" else 40.5 for b in cs.KINDS})
-        m = {"mpjpe_mm": 50.0 if label == "t_500" else 60.0, "mpjpe_hidden_joints_mm": 80.0,
-             "jdr": 0.5, "lr_collapse": 0.0, "gross_joints": 0.05,
-             "mpjpe_per_joint_mm": [40.0] * len(JOINTS)}
-        return {"results": {"gestures_h36m": {label: m}}}
+        return postures_results(label, 50.0 if label == "t_500" else 60.0, [40.0] * len(JOINTS))
 
     args = cs.build_parser().parse_args(
         ["--exports", str(exports), "--shipped", str(shipped), "--eval-dir", str(tmp_path / "eval"),
@@ -288,12 +298,7 @@ def test_curve_rows_come_from_the_official_test_scores(tmp_path, capsys):
 
 
 def test_extra_benchmarks_are_recorded_beside_the_rule(tmp_path, capsys):
-    run, exports = tmp_path / "run", tmp_path / "exports"
-    run.mkdir()
-    exports.mkdir()
-    shipped = tmp_path / "shipped.pt"
-    export(shipped, 16000, seed=9)
-    export(run / "model_latest.pt", 500)
+    run, exports, shipped = run_with_one_export(tmp_path)
     calls = []
     wrist = {j: i for i, j in enumerate(JOINTS) if j in cs.WRISTS}
 
@@ -303,10 +308,7 @@ def test_extra_benchmarks_are_recorded_beside_the_rule(tmp_path, capsys):
             return results_for(label, {b: 50.0 for b in cs.KINDS})
         per_joint = [40.0] * len(JOINTS)
         per_joint[wrist["lwri"]], per_joint[wrist["rwri"]] = 130.4, 141.6
-        m = {"mpjpe_mm": 52.3 if label == "t_500" else 63.6, "mpjpe_hidden_joints_mm": 80.0,
-             "jdr": 0.5, "lr_collapse": 0.002, "gross_joints": 0.061,
-             "mpjpe_per_joint_mm": per_joint}
-        return {"results": {"gestures_h36m": {label: m}}}
+        return postures_results(label, 52.3 if label == "t_500" else 63.6, per_joint)
 
     args = cs.build_parser().parse_args(
         ["--exports", str(exports), "--shipped", str(shipped), "--eval-dir", str(tmp_path / "eval"),
