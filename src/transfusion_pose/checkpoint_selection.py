@@ -176,9 +176,9 @@ def rule_rows(rows, extras=(), blur=None, rule_extras=()):
                         decoding="defaults")
             r[f"{b}_mpjpe"] = float(e["mpjpe"]) if e else None
         if rule_extras:
-            values = [float(r[f"{b}_mpjpe"]) if r[f"{b}_mpjpe"] is not None else None
-                      for b in (*KINDS, *rule_extras)]
-            r["rule_mean"] = None if None in values else round(sum(values) / len(values), 3)
+            values = [r[f"{b}_mpjpe"] for b in (*KINDS, *rule_extras)]
+            r["rule_mean"] = (None if None in values
+                              else round(sum(map(float, values)) / len(values), 3))
         else:
             r["rule_mean"] = float(r["mean"])
         out.append(r)
