@@ -52,6 +52,7 @@ MARGIN_MM = 1.0
 RULE_EXTRAS = ("gestures_h36m",)
 LEDGER = "scores.csv"
 KINDS = sorted(DEFAULT_BENCHMARKS)  # h36m_s9, synth_seen, synth_unseen
+OTHER_BENCHMARKS = sorted(set(BENCHMARKS) - set(KINDS))  # what --rule-extras/--extra-benchmarks take
 METRICS = (("mpjpe", "mpjpe_mm"), ("hidden", "mpjpe_hidden_joints_mm"), ("jdr", "jdr"),
            ("collapse", "lr_collapse"))
 FIELDS = (["label", "kind", "step", "split", "decoding", "mean"]
@@ -528,11 +529,10 @@ def append_curve_rows(path, rows):
 def _benchmark_list(text):
     """--rule-extras: 'none' or comma-separated benchmark names other than the three kinds."""
     names = [] if text == "none" else text.split(",")
-    allowed = sorted(set(BENCHMARKS) - set(KINDS))
-    bad = [n for n in names if n not in allowed]
+    bad = [n for n in names if n not in OTHER_BENCHMARKS]
     if bad:
         raise argparse.ArgumentTypeError(f"{','.join(bad)}: expected 'none' or names of "
-                                         f"{', '.join(allowed)}")
+                                         f"{', '.join(OTHER_BENCHMARKS)}")
     return names
 
 
@@ -556,7 +556,7 @@ def build_parser():
 
     def add_extras(parser):
         parser.add_argument("--extra-benchmarks", nargs="+", default=[],
-                            choices=sorted(set(BENCHMARKS) - set(KINDS)),
+                            choices=OTHER_BENCHMARKS,
                             help="also these benchmarks' test split (defaults) into extras.csv, "
                             "for the record; the rule never reads a test split")
     w = sub.add_parser("watch", help="score each export of a run as it comes")

@@ -16,20 +16,20 @@ from types import SimpleNamespace
 import numpy as np
 
 from transfusion_pose.crop import Crop
-from transfusion_pose.heatmap_decoding import decode_heatmaps
+from transfusion_pose.heatmap_decoding import decode_heatmaps, heatmap_argmax
 from transfusion_pose.skeleton import UNION_JOINTS, UNION_TO_H36M
 from transfusion_pose.targets import HEATMAP_STRIDE
 
 
-def decode_views(heatmaps, image_size, subpixel, subpixel_blur):
-    """[N, V, C, h, w] heatmaps -> [N, V, 17, 2] crop-pixel joints (decode_heatmaps on a crop that
-    is the whole input)."""
+def decode_views(heatmaps, image_size, subpixel_blur):
+    """[N, V, C, h, w] heatmaps -> [N, V, 17, 2] crop-pixel joints, the nodelets' sub-cell decoding
+    (decode_heatmaps on a crop that is the whole input)."""
     crop = Crop((image_size / 2.0, image_size / 2.0), float(image_size), image_size)
     n, v = heatmaps.shape[:2]
     out = np.empty((n, v, len(UNION_TO_H36M), 2))
     for i in range(n):
         for k in range(v):
-            out[i, k] = decode_heatmaps(heatmaps[i, k], crop, UNION_TO_H36M, subpixel,
+            out[i, k] = decode_heatmaps(heatmaps[i, k], crop, UNION_TO_H36M, True,
                                         subpixel_blur)[0]
     return out
 
@@ -39,8 +39,12 @@ def accuracy(heatmaps, joints_crop, image_size, subpixel_blur=1.0):
     true union-channel joints in crop pixels."""
     gt = np.asarray(joints_crop, dtype=np.float64)[:, :, UNION_TO_H36M]
     inside = ((gt >= 0) & (gt < image_size)).all(axis=-1)
-    cell = decode_views(heatmaps, image_size, False, 0.0)
-    fine = decode_views(heatmaps, image_size, True, subpixel_blur)
+    # The cell argmax in crop pixels, as the training validation reads it (invalid peaks at 0, as
+    # decode_heatmaps returns them).
+    xy, peak = heatmap_argmax(np.asarray(heatmaps)[:, :, UNION_TO_H36M])
+    cell = xy * HEATMAP_STRIDE
+    cell[peak <= 0] = 0.0
+    fine = decode_views(heatmaps, image_size, subpixel_blur)
     err_cell = np.linalg.norm(cell - gt, axis=-1)[inside]
     err_fine = np.linalg.norm(fine - gt, axis=-1)[inside]
     # Offsets in heatmap cells from the argmax cell's centre, where that cell is the true one.
