@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Builds the package the way most ROS users do, in a catkin workspace of its own (catkin_make,
+# devel space in the workspace, not build/), and checks that the README's entry points resolve
+# there: rospack, rosrun of a C++ tool and of a Python script, the Python package from the
+# workspace's devel space, the launch files. The tracked files of this checkout (with local
+# edits) are copied in; scripts/setup.sh must have installed the dependencies. .ci/run calls it.
+# Usage: scripts/check_workspace.sh [WORKSPACE_DIR]   (default: a temporary folder, removed after)
+set -eo pipefail  # no -u: catkin's setup.bash reads unset variables
+cd "$(dirname "$0")/.."
+export PATH="/usr/bin:/bin:/usr/sbin:/sbin:$PATH"  # Debian's python, never pyenv's
+unset PYTHONPATH CMAKE_PREFIX_PATH ROS_PACKAGE_PATH
+case "${1:-}" in
+  -h|--help) sed -n '2,7p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+esac
+WS="${1:-}"
+if [ -z "$WS" ]; then
+  WS="$(mktemp -d /tmp/transfusion_pose_ws.XXXXXX)"
+  trap 'rm -rf "$WS"' EXIT
+fi
+PKG="$WS/src/transfusion_pose"
+mkdir -p "$PKG"
+git ls-files -z | tar --null -T - -cf - | tar -xf - -C "$PKG"
+fail() { echo "check_workspace.sh: $*" >&2; exit 1; }
+(cd "$WS" && catkin_make -DCMAKE_BUILD_TYPE=Release -DPYTHON_EXECUTABLE=/usr/bin/python3 \
+  -j"$(nproc)" > "$WS/catkin_make.log" 2>&1) || { tail -40 "$WS/catkin_make.log"; fail "catkin_make failed in $WS"; }
+source "$WS/devel/setup.bash"
+[ "$(rospack find transfusion_pose)" = "$PKG" ] || fail "rospack finds $(rospack find transfusion_pose), not $PKG"
+for tool in offline_pipeline evaluate.py; do
+  out="$(rosrun transfusion_pose "$tool" --help < /dev/null 2>&1)" || true
+  [[ "$out" == *"usage:"* ]] || fail "rosrun transfusion_pose $tool --help printed no usage: $out"
+done
+mod="$(cd / && /usr/bin/python3 -c 'import transfusion_pose; print(transfusion_pose.__file__)')"
+case "$mod" in
+  "$WS/devel/"*) ;;
+  *) fail "python imports transfusion_pose from $mod, not from $WS/devel" ;;
+esac
+for launch in transfusion_pose.launch "replay.launch bag:=X.bag rig:=RIG.yaml" demo.launch; do
+  # shellcheck disable=SC2086  # the launch file and its arguments, split on purpose
+  roslaunch --files transfusion_pose $launch > /dev/null || fail "roslaunch cannot resolve $launch"
+done
+[ -f "$PKG/models/transfusion_pose.pt" ] || fail "no model in $PKG/models"
+echo "check_workspace.sh: catkin_make, rospack, rosrun (C++ and Python), the Python package and the launch files work in $WS"
