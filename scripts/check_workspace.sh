@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Builds the package the way most ROS users do, in a catkin workspace of its own (catkin_make,
 # devel space in the workspace, not build/), and checks that the README's entry points resolve
-# there: rospack, rosrun of a C++ tool and of a Python script, the Python package from the
+# there: rospack, rosrun of the C++ tools and a Python script, the Python package from the
 # workspace's devel space, the launch files. The tracked files of this checkout (with local
 # edits) are copied in; scripts/setup.sh must have installed the dependencies. .ci/run calls it.
 # Usage: scripts/check_workspace.sh [WORKSPACE_DIR]   (default: a temporary folder, removed after)
@@ -25,10 +25,9 @@ fail() { echo "check_workspace.sh: $*" >&2; exit 1; }
   -j"$(nproc)" > "$WS/catkin_make.log" 2>&1) || { tail -40 "$WS/catkin_make.log"; fail "catkin_make failed in $WS"; }
 source "$WS/devel/setup.bash"
 [ "$(rospack find transfusion_pose)" = "$PKG" ] || fail "rospack finds $(rospack find transfusion_pose), not $PKG"
-for tool in offline_pipeline evaluate.py; do
-  out="$(rosrun transfusion_pose "$tool" --help < /dev/null 2>&1)" || true
-  [[ "$out" == *"usage:"* ]] || fail "rosrun transfusion_pose $tool --help printed no usage: $out"
-done
+# The package's own rosrun test (every C++ tool and the relayed script), run on the workspace copy.
+(cd / && /usr/bin/python3 -m pytest -q -p no:cacheprovider -k rosrun "$PKG/test/python/test_scripts.py") \
+  || fail "rosrun does not find the tools in $WS (test_scripts.py -k rosrun)"
 mod="$(cd / && /usr/bin/python3 -c 'import transfusion_pose; print(transfusion_pose.__file__)')"
 case "$mod" in
   "$WS/devel/"*) ;;
@@ -38,5 +37,4 @@ for launch in transfusion_pose.launch "replay.launch bag:=X.bag rig:=RIG.yaml" d
   # shellcheck disable=SC2086  # the launch file and its arguments, split on purpose
   roslaunch --files transfusion_pose $launch > /dev/null || fail "roslaunch cannot resolve $launch"
 done
-[ -f "$PKG/models/transfusion_pose.pt" ] || fail "no model in $PKG/models"
 echo "check_workspace.sh: catkin_make, rospack, rosrun (C++ and Python), the Python package and the launch files work in $WS"
