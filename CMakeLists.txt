@@ -152,11 +152,26 @@ if(CATKIN_ENABLE_TESTING)
       "MALLOC_MMAP_MAX_=0;MALLOC_TRIM_THRESHOLD_=4294967295;TRANSFUSION_POSE_BUILD_DIR=${CMAKE_BINARY_DIR};PYTHONPATH=${CATKIN_DEVEL_PREFIX}/${CATKIN_GLOBAL_PYTHON_DESTINATION}:${PROJECT_SOURCE_DIR}/src")
   endforeach()
 
-  # rostests of the live graph.
+  # rostests of the live graph. Their data is written into the build tree by test/ros/prepare.sh
+  # (a no-op when its inputs are unchanged), as part of `make tests` and of each rostest's
+  # run_tests target, so `catkin_make run_tests` works in a workspace; the devel space's env hook
+  # tells the tests where it is (env-hooks/).
   find_package(rostest REQUIRED)
+  set(TP_TEST_DATA ${PROJECT_BINARY_DIR}/test_data)
+  catkin_add_env_hooks(50.transfusion_pose_test_data SHELLS sh
+                       DIRECTORY ${PROJECT_SOURCE_DIR}/env-hooks SKIP_INSTALL)
+  add_custom_target(${PROJECT_NAME}_test_data
+    COMMAND ${CMAKE_COMMAND} -E env
+            PYTHONPATH=${CATKIN_DEVEL_PREFIX}/${CATKIN_GLOBAL_PYTHON_DESTINATION}:${PROJECT_SOURCE_DIR}/src
+            bash ${PROJECT_SOURCE_DIR}/test/ros/prepare.sh ${TP_TEST_DATA}
+    COMMENT "rostest data (test/ros/prepare.sh)")
+  add_dependencies(${PROJECT_NAME}_test_data ${PROJECT_NAME}_generate_messages_py)
+  if(TARGET tests)
+    add_dependencies(tests ${PROJECT_NAME}_test_data)
+  endif()
   file(GLOB TP_ROSTESTS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/test/ros/*.test)
   foreach(rostest_file ${TP_ROSTESTS})
-    add_rostest(${rostest_file} DEPENDENCIES transfusion_pose_nodelets)
+    add_rostest(${rostest_file} DEPENDENCIES transfusion_pose_nodelets ${PROJECT_NAME}_test_data)
   endforeach()
   # The graph over three network namespaces (launch/pair_host.launch, triangulation_host.launch);
   # skipped (77) where namespaces cannot be made.

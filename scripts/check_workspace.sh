@@ -2,15 +2,16 @@
 # Builds the package the way most ROS users do, in a catkin workspace of its own (catkin_make,
 # devel space in the workspace, not build/), and checks that the README's entry points resolve
 # there: rospack, rosrun of the C++ tools and a Python script, the Python package from the
-# workspace's devel space, the launch files. The tracked files of this checkout (with local
+# workspace's devel space, the launch files, and `catkin_make run_tests` on one rostest (the full
+# graph, with the test data its target prepares). The tracked files of this checkout (with local
 # edits) are copied in; scripts/setup.sh must have installed the dependencies. .ci/run calls it.
 # Usage: scripts/check_workspace.sh [WORKSPACE_DIR]   (default: a temporary folder, removed after)
 set -eo pipefail  # no -u: catkin's setup.bash reads unset variables
 cd "$(dirname "$0")/.."
 export PATH="/usr/bin:/bin:/usr/sbin:/sbin:$PATH"  # Debian's python, never pyenv's
-unset PYTHONPATH CMAKE_PREFIX_PATH ROS_PACKAGE_PATH
+unset PYTHONPATH CMAKE_PREFIX_PATH ROS_PACKAGE_PATH TRANSFUSION_POSE_TEST_DATA
 case "${1:-}" in
-  -h|--help) sed -n '2,7p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+  -h|--help) sed -n '2,8p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
 esac
 WS="${1:-}"
 if [ -z "$WS" ]; then
@@ -37,4 +38,9 @@ for launch in transfusion_pose.launch "replay.launch bag:=X.bag rig:=RIG.yaml" d
   # shellcheck disable=SC2086  # the launch file and its arguments, split on purpose
   roslaunch --files transfusion_pose $launch > /dev/null || fail "roslaunch cannot resolve $launch"
 done
-echo "check_workspace.sh: catkin_make, rospack, rosrun (C++ and Python), the Python package and the launch files work in $WS"
+# A rostest the way a workspace user runs it: its run_tests target writes the data first.
+(cd "$WS" && catkin_make run_tests_transfusion_pose_rostest_test_ros_full_graph.test \
+  > "$WS/run_tests.log" 2>&1) || { tail -40 "$WS/run_tests.log"; fail "catkin_make run_tests failed in $WS"; }
+[ -d "$WS/build/transfusion_pose/test_data" ] || fail "run_tests did not write $WS/build/transfusion_pose/test_data"
+catkin_test_results "$WS/build/test_results" || { tail -40 "$WS/run_tests.log"; fail "full_graph failed under catkin_make run_tests in $WS"; }
+echo "check_workspace.sh: catkin_make, rospack, rosrun (C++ and Python), the Python package, the launch files and catkin_make run_tests (full_graph) work in $WS"

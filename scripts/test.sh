@@ -9,11 +9,8 @@ export ROS_HOME="${ROS_HOME:-$PWD/build/ros_home}"
 # Keep big buffers resident (fresh pages are expensive); torch + OpenCV share OpenMP's pool.
 export MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=4294967295
 source build/devel/setup.bash
-export TRANSFUSION_POSE_TEST_DATA="$PWD/build/test_data"
+export TRANSFUSION_POSE_TEST_DATA="$PWD/build/test_data"  # where `make tests` writes the rostest data
 make -C build -j"$(nproc)" tests
-if [ -f test/ros/prepare.sh ]; then
-  bash test/ros/prepare.sh "$TRANSFUSION_POSE_TEST_DATA"
-fi
 rm -rf build/test_results
 status=0
 (cd build && ctest --output-on-failure) || status=$?
