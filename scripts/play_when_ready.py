@@ -33,13 +33,18 @@ def rig_topics(path):
             [c["camera_info_topic"] for c in cameras if c["name"] in fused])
 
 
-def wait_for_graph(outputs, inputs, timeout, node="", node_topics=()):
-    """True once every output topic is advertised, every input topic has a subscriber and `node`
-    (if given) subscribes to every one of node_topics."""
-    master = rosgraph.Master(rospy.get_name())
+def wait_for_graph(outputs, inputs, timeout, node="", node_topics=(), master=None,
+                   stopped=rospy.is_shutdown, period=0.2):
+    """("ready", []) once every output topic is advertised, every input topic has a subscriber
+    and `node` (if given) subscribes to every one of node_topics; ("timeout", missing) after
+    `timeout` s; ("shutdown", missing) when the node is shut down first (e.g. the launch is
+    stopped while the model loads: no error then). `master` answers getSystemState()."""
+    master = master or rosgraph.Master(rospy.get_name())
     deadline = time.time() + timeout
     missing = []
-    while not rospy.is_shutdown() and time.time() < deadline:
+    while time.time() < deadline:
+        if stopped():
+            return "shutdown", missing
         published, subscribed, _ = master.getSystemState()
         advertised = {t for t, _ in published}
         listened = {t for t, nodes in subscribed if nodes}
@@ -48,9 +53,9 @@ def wait_for_graph(outputs, inputs, timeout, node="", node_topics=()):
         if node:
             missing += [f"{node} on {t}" for t in node_topics if t not in by_node]
         if not missing:
-            return True, []
-        time.sleep(0.2)
-    return False, missing
+            return "ready", []
+        time.sleep(period)
+    return "timeout", missing
 
 
 def main():
@@ -69,9 +74,13 @@ def main():
     rospy.on_shutdown(lambda: rosgraph.Master(rospy.get_name()).deleteParam("/use_sim_time")
                       if rosgraph.Master(rospy.get_name()).hasParam("/use_sim_time") else None)
     t0 = time.time()
-    ready, missing = wait_for_graph(keypoints + ["/triangulation/skeleton"], images, timeout,
-                                    node, infos)
-    if not ready:
+    status, missing = wait_for_graph(keypoints + ["/triangulation/skeleton"], images, timeout,
+                                     node, infos)
+    if status == "shutdown":
+        rospy.loginfo("play_when_ready: shut down after %.1f s, before the graph was up; not "
+                      "playing %s", time.time() - t0, bag)
+        return 0
+    if status == "timeout":
         rospy.logfatal("play_when_ready: the graph is not up after %.0f s (missing %s); not playing %s",
                        timeout, ", ".join(missing), bag)
         return 1
