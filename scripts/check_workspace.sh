@@ -2,8 +2,10 @@
 # Builds the package the way most ROS users do, in a catkin workspace of its own (catkin_make,
 # devel space in the workspace, not build/), and checks that the README's entry points resolve
 # there: rospack, rosrun of the C++ tools and a Python script, the Python package from the
-# workspace's devel space, the launch files, and `catkin_make run_tests` on one rostest (the full
-# graph, with the test data its target prepares). The tracked files of this checkout (with local
+# workspace's devel space, the launch files, `catkin_make run_tests` on one rostest (the full
+# graph, with the test data its target prepares), and the install space (`catkin_make install`,
+# nothing but install/setup.bash sourced: rospack, rosrun, the Python package, and the test bag
+# replayed through the installed graph into skeletons). The tracked files of this checkout (with local
 # edits) are copied in; scripts/setup.sh must have installed the dependencies. .ci/run calls it.
 # Usage: scripts/check_workspace.sh [WORKSPACE_DIR]   (default: a temporary folder, removed after)
 set -eo pipefail  # no -u: catkin's setup.bash reads unset variables
@@ -11,7 +13,7 @@ cd "$(dirname "$0")/.."
 export PATH="/usr/bin:/bin:/usr/sbin:/sbin:$PATH"  # Debian's python, never pyenv's
 unset PYTHONPATH CMAKE_PREFIX_PATH ROS_PACKAGE_PATH TRANSFUSION_POSE_TEST_DATA
 case "${1:-}" in
-  -h|--help) sed -n '2,8p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+  -h|--help) sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
 esac
 WS="${1:-}"
 if [ -z "$WS" ]; then
@@ -43,4 +45,30 @@ done
   > "$WS/run_tests.log" 2>&1) || { tail -40 "$WS/run_tests.log"; fail "catkin_make run_tests failed in $WS"; }
 [ -d "$WS/build/transfusion_pose/test_data" ] || fail "run_tests did not write $WS/build/transfusion_pose/test_data"
 catkin_test_results "$WS/build/test_results" || { tail -40 "$WS/run_tests.log"; fail "full_graph failed under catkin_make run_tests in $WS"; }
-echo "check_workspace.sh: catkin_make, rospack, rosrun (C++ and Python), the Python package, the launch files and catkin_make run_tests (full_graph) work in $WS"
+# The install space, as a deployment uses it: a new environment with only install/setup.bash.
+(cd "$WS" && catkin_make install > "$WS/install.log" 2>&1) || { tail -40 "$WS/install.log"; fail "catkin_make install failed in $WS"; }
+install_space() {
+  unset PYTHONPATH CMAKE_PREFIX_PATH ROS_PACKAGE_PATH LD_LIBRARY_PATH TRANSFUSION_POSE_TEST_DATA
+  source "$WS/install/setup.bash"
+  local share="$WS/install/share/transfusion_pose" data="$WS/build/transfusion_pose/test_data"
+  [ "$(rospack find transfusion_pose)" = "$share" ] || { echo "rospack finds $(rospack find transfusion_pose), not $share"; return 1; }
+  (cd / && rosrun transfusion_pose offline_pipeline --help > /dev/null) || { echo "rosrun offline_pipeline"; return 1; }
+  local mod
+  mod="$(cd / && /usr/bin/python3 -c 'import transfusion_pose.msg, transfusion_pose; print(transfusion_pose.__file__)')"
+  case "$mod" in
+    "$WS/install/"*) ;;
+    *) echo "python imports transfusion_pose from $mod, not from $WS/install"; return 1 ;;
+  esac
+  # A master of its own (port from the PID), so a running ROS graph is not disturbed.
+  export ROS_HOSTNAME=localhost ROS_MASTER_URI="http://localhost:$((20000 + $$ % 10000))" ROS_HOME="$WS/ros_home"
+  roslaunch -p "${ROS_MASTER_URI##*:}" transfusion_pose replay.launch bag:="$data/main.bag" \
+    rig:="$data/rig.yaml" rviz:=false > "$WS/install_replay.log" 2>&1 &
+  local launch=$! ok=0
+  for _ in $(seq 60); do rostopic list > /dev/null 2>&1 && break; sleep 1; done
+  timeout 120 rostopic echo -n 5 /triangulation/skeleton/header/stamp > /dev/null || ok=1
+  kill -INT "$launch" 2> /dev/null || true
+  wait "$launch" || true
+  [ "$ok" = 0 ] || { tail -20 "$WS/install_replay.log"; echo "no 5 skeletons from the installed graph within 120 s"; return 1; }
+}
+(install_space) || fail "the install space does not work ($WS/install)"
+echo "check_workspace.sh: catkin_make, rospack, rosrun (C++ and Python), the Python package, the launch files, catkin_make run_tests (full_graph) and the install space (a replayed bag) work in $WS"
