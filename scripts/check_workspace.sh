@@ -5,15 +5,16 @@
 # workspace's devel space, the launch files, `catkin_make run_tests` on one rostest (the full
 # graph, with the test data its target prepares), and the install space (`catkin_make install`,
 # nothing but install/setup.bash sourced: rospack, rosrun, the Python package, and the test bag
-# replayed through the installed graph into skeletons). The tracked files of this checkout (with local
-# edits) are copied in; scripts/setup.sh must have installed the dependencies. .ci/run calls it.
+# replayed through the installed graph into skeletons). The tracked files of this checkout (with
+# local edits) are copied in; scripts/setup.sh must have installed the dependencies. .ci/run
+# calls it.
 # Usage: scripts/check_workspace.sh [WORKSPACE_DIR]   (default: a temporary folder, removed after)
 set -eo pipefail  # no -u: catkin's setup.bash reads unset variables
 cd "$(dirname "$0")/.."
 export PATH="/usr/bin:/bin:/usr/sbin:/sbin:$PATH"  # Debian's python, never pyenv's
 unset PYTHONPATH CMAKE_PREFIX_PATH ROS_PACKAGE_PATH TRANSFUSION_POSE_TEST_DATA
 case "${1:-}" in
-  -h|--help) sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+  -h|--help) sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
 esac
 WS="${1:-}"
 if [ -z "$WS" ]; then
