@@ -13,6 +13,7 @@ e.g. "--loop -r 0.5"), ~timeout (s to wait for the graph, default 120), ~wait_fo
 e.g. a rostest's, that must also be subscribed to every camera_info topic before playing: a
 recorder that connects late would miss the first frames).
 """
+import os
 import shlex
 import subprocess
 import sys
@@ -31,6 +32,27 @@ def rig_topics(path):
     return ([f"/{c['name']}/keypoints" for c in cameras if c["name"] in fused],
             [c["image_topic"] for c in cameras if c["name"] in fused],
             [c["camera_info_topic"] for c in cameras if c["name"] in fused])
+
+
+def input_error(bag, rig, timeout):
+    """None, or a sentence naming the parameter and file that is wrong (checked before waiting
+    for the graph, so a typo is reported at once and not after the model has loaded)."""
+    if not bag or not rig:
+        return "~bag and ~rig are required"
+    if not os.path.isfile(bag):
+        return f"~bag: no such file: {bag}"
+    try:
+        keypoints = rig_topics(rig)[0]
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError) as e:
+        return f"~rig: cannot read the rig file {rig}: {type(e).__name__}: {e}"
+    if not keypoints:
+        return f"~rig: {rig} has no camera in a pair (nothing to wait for)"
+    try:
+        if not float(timeout) > 0:
+            raise ValueError
+    except (TypeError, ValueError):
+        return f"~timeout: expected seconds > 0, got {timeout!r}"
+    return None
 
 
 def wait_for_graph(outputs, inputs, timeout, node="", node_topics=(), master=None,
@@ -63,16 +85,19 @@ def main():
         print(__doc__)  # a node of private parameters: no argparse, but --help as the other scripts
         return 0
     rospy.init_node("play_when_ready")
-    bag, rig = rospy.get_param("~bag", ""), rospy.get_param("~rig", "")
-    if not bag or not rig:
-        rospy.logfatal("play_when_ready: ~bag and ~rig are required")
-        return 2
-    play_args = shlex.split(rospy.get_param("~play_args", ""))
-    timeout = float(rospy.get_param("~timeout", 120.0))
-    keypoints, images, infos = rig_topics(rig)
-    node = rospy.get_param("~wait_for_node", "").strip()
+    # First, so that /use_sim_time goes also when the node stops on a bad parameter.
     rospy.on_shutdown(lambda: rosgraph.Master(rospy.get_name()).deleteParam("/use_sim_time")
                       if rosgraph.Master(rospy.get_name()).hasParam("/use_sim_time") else None)
+    bag, rig = rospy.get_param("~bag", ""), rospy.get_param("~rig", "")
+    timeout = rospy.get_param("~timeout", 120.0)
+    error = input_error(bag, rig, timeout)
+    if error:
+        rospy.logfatal("play_when_ready: %s; not playing", error)
+        return 2
+    timeout = float(timeout)
+    play_args = shlex.split(rospy.get_param("~play_args", ""))
+    keypoints, images, infos = rig_topics(rig)
+    node = rospy.get_param("~wait_for_node", "").strip()
     t0 = time.time()
     status, missing = wait_for_graph(keypoints + ["/triangulation/skeleton"], images, timeout,
                                      node, infos)

@@ -67,3 +67,24 @@ def test_waits_for_the_named_node_on_every_topic(pwr):
                                    node_topics=["/cam1/camera_info"], master=master,
                                    stopped=lambda: False, period=0.0)
     assert (status, master.calls) == ("ready", 2)
+
+
+def test_bad_parameters_name_the_parameter_and_file(pwr, tmp_path):
+    bag = tmp_path / "x.bag"
+    bag.write_bytes(b"")
+    rig = tmp_path / "rig.yaml"
+    rig.write_text("cameras:\n  - {name: cam1, image_topic: /cam1/image_raw, "
+                   "camera_info_topic: /cam1/camera_info}\n"
+                   "  - {name: cam2, image_topic: /cam2/image_raw, "
+                   "camera_info_topic: /cam2/camera_info}\npairs: [[cam1, cam2]]\n")
+    assert pwr.input_error(str(bag), str(rig), 120.0) is None
+    assert pwr.input_error("", str(rig), 120.0) == "~bag and ~rig are required"
+    assert pwr.input_error(str(tmp_path / "no.bag"), str(rig), 120.0).startswith(
+        "~bag: no such file: ")
+    error = pwr.input_error(str(bag), str(tmp_path / "no.yaml"), 120.0)
+    assert error.startswith("~rig: cannot read the rig file ") and "no.yaml" in error
+    unpaired = tmp_path / "unpaired.yaml"
+    unpaired.write_text("cameras: []\npairs: []\n")
+    assert "has no camera in a pair" in pwr.input_error(str(bag), str(unpaired), 120.0)
+    assert pwr.input_error(str(bag), str(rig), "soon").startswith("~timeout: ")
+    assert pwr.input_error(str(bag), str(rig), 0).startswith("~timeout: ")
