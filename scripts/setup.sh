@@ -12,7 +12,7 @@ if [ "${SKIP_APT:-0}" != 1 ]; then
   fi
   $SUDO apt-get update
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y --no-install-recommends \
-    build-essential cmake catkin libgtest-dev clang-format pyflakes3 \
+    build-essential cmake catkin catkin-lint libgtest-dev clang-format pyflakes3 \
     ros-message-generation ros-message-runtime ros-std-msgs ros-sensor-msgs ros-geometry-msgs \
     ros-visualization-msgs ros-diagnostic-msgs \
     libroscpp-dev libstd-msgs-dev libsensor-msgs-dev libgeometry-msgs-dev libvisualization-msgs-dev \
