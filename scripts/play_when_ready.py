@@ -34,13 +34,15 @@ def rig_topics(path):
             [c["camera_info_topic"] for c in cameras if c["name"] in fused])
 
 
-def input_error(bag, rig, timeout):
+def input_error(bag, rig, timeout, play_args=""):
     """None, or a sentence naming the parameter and file that is wrong (checked before waiting
     for the graph, so a typo is reported at once and not after the model has loaded)."""
     if not bag or not rig:
         return "~bag and ~rig are required"
     if not os.path.isfile(bag):
-        return f"~bag: no such file: {bag}"
+        hint = ("" if os.path.isabs(bag) else
+                f" (relative to the node's directory {os.getcwd()}; give an absolute path)")
+        return f"~bag: no such file: {bag}{hint}"
     try:
         keypoints = rig_topics(rig)[0]
     except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError) as e:
@@ -52,6 +54,10 @@ def input_error(bag, rig, timeout):
             raise ValueError
     except (TypeError, ValueError):
         return f"~timeout: expected seconds > 0, got {timeout!r}"
+    try:
+        shlex.split(play_args)
+    except ValueError as e:
+        return f"~play_args: cannot split {play_args!r}: {e}"
     return None
 
 
@@ -89,13 +95,12 @@ def main():
     rospy.on_shutdown(lambda: rosgraph.Master(rospy.get_name()).deleteParam("/use_sim_time")
                       if rosgraph.Master(rospy.get_name()).hasParam("/use_sim_time") else None)
     bag, rig = rospy.get_param("~bag", ""), rospy.get_param("~rig", "")
-    timeout = rospy.get_param("~timeout", 120.0)
-    error = input_error(bag, rig, timeout)
+    timeout, play_args = rospy.get_param("~timeout", 120.0), rospy.get_param("~play_args", "")
+    error = input_error(bag, rig, timeout, play_args)
     if error:
         rospy.logfatal("play_when_ready: %s; not playing", error)
         return 2
-    timeout = float(timeout)
-    play_args = shlex.split(rospy.get_param("~play_args", ""))
+    timeout, play_args = float(timeout), shlex.split(play_args)
     keypoints, images, infos = rig_topics(rig)
     node = rospy.get_param("~wait_for_node", "").strip()
     t0 = time.time()

@@ -88,3 +88,5 @@ def test_bad_parameters_name_the_parameter_and_file(pwr, tmp_path):
     assert "has no camera in a pair" in pwr.input_error(str(bag), str(unpaired), 120.0)
     assert pwr.input_error(str(bag), str(rig), "soon").startswith("~timeout: ")
     assert pwr.input_error(str(bag), str(rig), 0).startswith("~timeout: ")
+    assert pwr.input_error(str(bag), str(rig), 120.0, "--loop -r 0.5") is None
+    assert pwr.input_error(str(bag), str(rig), 120.0, "-r '0.5").startswith("~play_args: ")
