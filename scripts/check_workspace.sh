@@ -25,18 +25,26 @@ PKG="$WS/src/transfusion_pose"
 mkdir -p "$PKG"
 git ls-files -z | tar --null -T - -cf - | tar -xf - -C "$PKG"
 fail() { echo "check_workspace.sh: $*" >&2; exit 1; }
+# The checks the devel and the install space share; each says what is wrong and returns 1.
+package_in() {
+  [ "$(rospack find transfusion_pose)" = "$1" ] || { echo "rospack finds $(rospack find transfusion_pose), not $1"; return 1; }
+}
+python_from() {
+  local mod
+  mod="$(cd / && /usr/bin/python3 -c 'import transfusion_pose.msg, transfusion_pose; print(transfusion_pose.__file__)')"
+  case "$mod" in
+    "$1"*) ;;
+    *) echo "python imports transfusion_pose from $mod, not from $1"; return 1 ;;
+  esac
+}
 (cd "$WS" && catkin_make -DCMAKE_BUILD_TYPE=Release -DPYTHON_EXECUTABLE=/usr/bin/python3 \
   -j"$(nproc)" > "$WS/catkin_make.log" 2>&1) || { tail -40 "$WS/catkin_make.log"; fail "catkin_make failed in $WS"; }
 source "$WS/devel/setup.bash"
-[ "$(rospack find transfusion_pose)" = "$PKG" ] || fail "rospack finds $(rospack find transfusion_pose), not $PKG"
+package_in "$PKG" || fail "the devel space does not find the package"
 # The package's own rosrun test (every C++ tool and the relayed script), run on the workspace copy.
 (cd / && /usr/bin/python3 -m pytest -q -p no:cacheprovider -k rosrun "$PKG/test/python/test_scripts.py") \
   || fail "rosrun does not find the tools in $WS (test_scripts.py -k rosrun)"
-mod="$(cd / && /usr/bin/python3 -c 'import transfusion_pose; print(transfusion_pose.__file__)')"
-case "$mod" in
-  "$WS/devel/"*) ;;
-  *) fail "python imports transfusion_pose from $mod, not from $WS/devel" ;;
-esac
+python_from "$WS/devel/" || fail "the Python package is not the devel space's"
 for launch in transfusion_pose.launch "replay.launch bag:=X.bag rig:=RIG.yaml" demo.launch; do
   # shellcheck disable=SC2086  # the launch file and its arguments, split on purpose
   roslaunch --files transfusion_pose $launch > /dev/null || fail "roslaunch cannot resolve $launch"
@@ -51,15 +59,10 @@ catkin_test_results "$WS/build/test_results" || { tail -40 "$WS/run_tests.log"; 
 install_space() {
   unset PYTHONPATH CMAKE_PREFIX_PATH ROS_PACKAGE_PATH LD_LIBRARY_PATH TRANSFUSION_POSE_TEST_DATA
   source "$WS/install/setup.bash"
-  local share="$WS/install/share/transfusion_pose" data="$WS/build/transfusion_pose/test_data"
-  [ "$(rospack find transfusion_pose)" = "$share" ] || { echo "rospack finds $(rospack find transfusion_pose), not $share"; return 1; }
+  local data="$WS/build/transfusion_pose/test_data"
+  package_in "$WS/install/share/transfusion_pose" || return 1
   (cd / && rosrun transfusion_pose offline_pipeline --help > /dev/null) || { echo "rosrun offline_pipeline"; return 1; }
-  local mod
-  mod="$(cd / && /usr/bin/python3 -c 'import transfusion_pose.msg, transfusion_pose; print(transfusion_pose.__file__)')"
-  case "$mod" in
-    "$WS/install/"*) ;;
-    *) echo "python imports transfusion_pose from $mod, not from $WS/install"; return 1 ;;
-  esac
+  python_from "$WS/install/" || return 1
   # A master of its own (port from the PID), so a running ROS graph is not disturbed.
   export ROS_HOSTNAME=localhost ROS_MASTER_URI="http://localhost:$((20000 + $$ % 10000))" ROS_HOME="$WS/ros_home"
   roslaunch -p "${ROS_MASTER_URI##*:}" transfusion_pose replay.launch bag:="$data/main.bag" \
