@@ -19,6 +19,9 @@ per benchmark).
           record
   score   the same for given models (weight averages, the shipped file)
   report  the ranking, the rule's verdict against --shipped, card table rows and a plot
+  gain    fusion against single view (the issue's "fusion >= 15 % lower MPJPE than single
+          view"): the test split's MPJPE, all joints and the hidden ones, of a fusion model and
+          single-view models from the ledger, and the relative difference, both decodings
   curve-rows
           the rows of docs/long_run_curve.csv for a run's exports: the test split with the
           official decoding from the ledger, val PCK from the run's val.csv
@@ -487,6 +490,43 @@ def report(args):
     return 0
 
 
+def fusion_gain(rows, fusion, singles):
+    """[{decoding, single, KIND_{mpjpe,hidden}: (fusion mm, single mm, % change)}] for each
+    decoding and each single-view label: the test split's newest row of each model with that
+    decoding's own smoothing; the change is (fusion - single) / single, negative when fusion is
+    better. A label without both rows of a decoding is left out of it."""
+    def newest(label, decoding):
+        found = [r for r in rows if r["label"] == label and r["split"] == "test"
+                 and r["decoding"] == decoding and r["subpixel_blur"] == decoding_blur(decoding)]
+        return max(found, key=lambda r: r["scored_utc"]) if found else None
+    out = []
+    for decoding in DECODINGS:
+        f = newest(fusion, decoding)
+        for single in singles:
+            s = newest(single, decoding)
+            if f is None or s is None:
+                continue
+            entry = {"decoding": decoding, "single": single}
+            for b in KINDS:
+                for m in ("mpjpe", "hidden"):
+                    a, c = float(f[f"{b}_{m}"]), float(s[f"{b}_{m}"])
+                    entry[f"{b}_{m}"] = (a, c, 100.0 * (a - c) / c)
+            out.append(entry)
+    return out
+
+
+def print_gain(entries, fusion):
+    print(f"fusion ({fusion}) against single view, test split (MPJPE mm fusion / single view / "
+          "change %; all joints, then the hidden ones):")
+    print("| decoding | single view | " + " | ".join(f"{b} {m}" for b in KINDS
+                                                   for m in ("all", "hidden")) + " |")
+    print("|---|---|" + "---|" * (2 * len(KINDS)))
+    for e in entries:
+        cells = [f"{a:.1f} / {c:.1f} / {g:+.1f} %" for b in KINDS
+                 for a, c, g in (e[f"{b}_mpjpe"], e[f"{b}_hidden"])]
+        print(f"| {e['decoding']} | {e['single']} | " + " | ".join(cells) + " |")
+
+
 CURVE_METRICS = ("mpjpe", "collapse", "jdr")  # the curve's columns per kind, in its order
 CURVE_FIELDS = (["run", "stage", "pairs_k"] + [f"{b}_{m}" for m in CURVE_METRICS for b in KINDS]
                 + ["val_pck"])
@@ -573,6 +613,9 @@ def build_parser():
     s.add_argument("--test", action="store_true", help="also the test split, both decodings")
     add_extras(s)
     sub.add_parser("report", help="the ranking, the rule's verdict, card rows and the plot")
+    g = sub.add_parser("gain", help="fusion against single view on the test split")
+    g.add_argument("--fusion", required=True, help="the fusion model's ledger label")
+    g.add_argument("--single", nargs="+", required=True, help="single-view models' ledger labels")
     c = sub.add_parser("curve-rows", help="docs/long_run_curve.csv rows of a chain's exports")
     c.add_argument("--run", default=None, help="the training run's --out folder (val_pck from its "
                    "val.csv; without it the column is empty)")
@@ -614,6 +657,13 @@ def main(argv=None):
         else:
             writer = csv.DictWriter(sys.stdout, fieldnames=CURVE_FIELDS, lineterminator="\n")
             writer.writerows(rows)
+        return 0
+    if args.command == "gain":
+        entries = fusion_gain(read_ledger(args.exports), args.fusion, args.single)
+        if not entries:
+            raise ValueError(f"--fusion/--single: no test-split rows of {args.fusion} together "
+                             f"with any of {', '.join(args.single)} in the ledger (score --test)")
+        print_gain(entries, args.fusion)
         return 0
     if args.command == "score":
         labels = args.labels or [os.path.splitext(os.path.basename(m))[0] for m in args.models]

@@ -65,8 +65,12 @@ def initialise(model, args):
     """The weights a new run starts from: --init-from (this architecture, strict), or
     --init-backbone (by key name, reported), or the model's own initialisation."""
     if args.init_from:
-        model.load_state_dict(init_state(args.init_from, model.config), strict=True)
+        state, dropped, fresh = carry_over(init_state(args.init_from, model.config), model)
+        model.load_state_dict(state, strict=not fresh)
         print(f"initialised from {args.init_from}", flush=True)
+        if dropped or fresh:
+            print(f"init-from: another variant: not used {sorted(dropped)}; left at their "
+                  f"initialisation {sorted(fresh)}", flush=True)
     elif args.init_backbone:
         state, report = backbone_state(args.init_backbone, model)
         model.load_state_dict(state, strict=False)
@@ -74,9 +78,15 @@ def initialise(model, args):
             print(line, flush=True)
 
 
+# What a variant (train.VARIANTS) changes: the cross-view attention and the GPE. Every other
+# weight means the same in all variants, so a run of one may start from a model of another.
+VARIANT_KEYS = ("fusion", "gpe")
+
+
 def init_state(path, config):
     """Weights to start a run from: an exported TorchScript model (models/transfusion_pose.pt)
-    or a training checkpoint / best.pt. The architecture must match; dropout may differ."""
+    or a training checkpoint / best.pt. The architecture must match; dropout and the variant
+    may differ (carry_over then fits the weights to the run's model)."""
     if not os.path.isfile(path):
         raise ValueError(f"init-from: {path} does not exist")
     import zipfile
@@ -89,13 +99,24 @@ def init_state(path, config):
         from transfusion_pose.export import load_eager_from_export
         eager = load_eager_from_export(path)
         state, saved = eager.state_dict(), eager.config.to_dict()
-    ignore = ("dropout", "attention")
+    ignore = ("dropout", "attention") + VARIANT_KEYS
     mine = {k: v for k, v in config.to_dict().items() if k not in ignore}
     theirs = {k: v for k, v in saved.items() if k not in ignore}
     if theirs and theirs != mine:
         diff = {k: (theirs.get(k), mine.get(k)) for k in mine if theirs.get(k) != mine.get(k)}
         raise ValueError(f"init-from: {path} has another architecture (saved, this run): {diff}")
     return state
+
+
+def carry_over(state, model):
+    """`state` fitted to `model` when it comes from another variant: -> (state, dropped keys,
+    fresh keys). E.g. the single-view baseline from the fusion model drops the GPE projection
+    (pos_3d_linear); the reverse leaves it at its initialisation. Shapes were checked by
+    init_state's architecture comparison."""
+    mine = model.state_dict()
+    dropped = [k for k in state if k not in mine]
+    fresh = [k for k in mine if k not in state]
+    return {k: v for k, v in state.items() if k in mine}, dropped, fresh
 
 
 def export_model(model, args, path, step, metrics):

@@ -333,7 +333,8 @@ def validation_set(args, cache_dir):
     from tqdm import tqdm
     examples = [make_example(sample_views(robust_sample(SampleCache(None, sampler), i)),
                              args.image_size, args.gpe_frame, supervised)
-                for i in tqdm(range(args.val_pairs), desc="validation pairs", leave=False)]
+                for i in tqdm(range(args.val_pairs), desc="validation pairs", leave=False,
+                              disable=getattr(args, "no_progress", False))]
     batch = collate(examples)
     tmp = path + ".tmp.npz"
     np.savez_compressed(tmp, **{k: v.numpy() for k, v in batch.items()})

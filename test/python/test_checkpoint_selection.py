@@ -297,6 +297,33 @@ def test_curve_rows_come_from_the_official_test_scores(tmp_path, capsys):
         cs.main(argv + ["--append", str(tmp_path / "other.csv")])
 
 
+def test_fusion_gain_reads_the_test_rows_of_each_decoding(tmp_path, capsys):
+    exports = tmp_path / "exports"
+    exports.mkdir()
+    for label, split, decoding, mpjpe in (("fusion", "test", "official", 60.0),
+                                          ("fusion", "test", "defaults", 45.0),
+                                          ("fusion", "selection", "defaults", 1.0),
+                                          ("single", "test", "official", 80.0),
+                                          ("single", "test", "defaults", 50.0),
+                                          ("other", "test", "official", 75.0)):
+        row = {**ledger_row(label, 0.0, split, decoding), "scored_utc": "2026-12-24T00:00:00Z",
+               "subpixel_blur": cs.decoding_blur(decoding),
+               **cs.row_from_results(results_for(label, {b: mpjpe for b in cs.KINDS}), label)}
+        cs.append_ledger(str(exports), row)
+    entries = cs.fusion_gain(cs.read_ledger(str(exports)), "fusion", ["single", "other"])
+    assert [(e["decoding"], e["single"]) for e in entries] == [
+        ("defaults", "single"), ("official", "single"), ("official", "other")]
+    a, c, g = entries[1]["h36m_s9_mpjpe"]
+    assert (a, c) == (60.0, 80.0) and g == pytest.approx(-25.0)
+    assert entries[1]["synth_seen_hidden"][2] == pytest.approx(100 * (90 - 110) / 110)
+    assert entries[0]["synth_unseen_mpjpe"][2] == pytest.approx(-10.0)
+    assert cs.main(["--exports", str(exports), "gain", "--fusion", "fusion",
+                    "--single", "single"]) == 0
+    assert "| official | single | 60.0 / 80.0 / -25.0 %" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="no test-split rows of fusion"):
+        cs.main(["--exports", str(exports), "gain", "--fusion", "fusion", "--single", "nope"])
+
+
 def test_extra_benchmarks_are_recorded_beside_the_rule(tmp_path, capsys):
     run, exports, shipped = run_with_one_export(tmp_path)
     calls = []

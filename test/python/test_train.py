@@ -1,4 +1,5 @@
 """Training pieces: heatmap targets, losses, and a tiny end-to-end run with checkpoint resume."""
+import argparse
 import csv
 import json
 import os
@@ -516,6 +517,32 @@ def test_init_from_an_export_and_a_checkpoint(tmp_path):
                                                      layers=1, ffn=64))
     with pytest.raises(ValueError, match="does not exist"):
         checkpoints.init_state(str(tmp_path / "nope.pt"), cfg)
+
+
+def test_init_from_another_variant(tmp_path):
+    """The single-view baseline starts from the fusion model: every weight but the GPE
+    projection carries over; the reverse leaves the projection at its initialisation."""
+    from transfusion_pose.export import export_torchscript
+    from transfusion_pose.model import TransFusion, TransFusionConfig, randomize_weights
+    cfg = TransFusionConfig(image_size=32, d_model=32, heads=2, layers=1, ffn=64)
+    fusion = randomize_weights(TransFusion(cfg), 3).eval()
+    path = str(tmp_path / "m.pt")
+    export_torchscript(fusion, cfg, path, gpe_frame="pair")
+    single = TransFusion(TransFusionConfig(**{**cfg.to_dict(), "fusion": False, "gpe": "none"}))
+    args = argparse.Namespace(init_from=path, init_backbone=None)
+    checkpoints.initialise(single, args)
+    for k, v in single.state_dict().items():
+        assert torch.equal(v, fusion.state_dict()[k]), k
+    state, dropped, fresh = checkpoints.carry_over(fusion.state_dict(), single)
+    assert sorted(dropped) == ["pos_3d_linear.bias", "pos_3d_linear.weight"] and not fresh
+    back = TransFusion(cfg)
+    before = back.pos_3d_linear.weight.clone()
+    torch.save({"model": single.state_dict(), "config": single.config.to_dict()},
+               str(tmp_path / "s.pt"))
+    checkpoints.initialise(back, argparse.Namespace(init_from=str(tmp_path / "s.pt"),
+                                                    init_backbone=None))
+    assert torch.equal(back.pos_3d_linear.weight, before)
+    assert torch.equal(back.conv1.weight, fusion.conv1.weight)
 
 
 def test_tiny_bf16_run_with_ema_reuse_and_init(tmp_path, monkeypatch):
