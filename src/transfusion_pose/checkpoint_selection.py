@@ -20,8 +20,9 @@ per benchmark).
   score   the same for given models (weight averages, the shipped file)
   report  the ranking, the rule's verdict against --shipped, card table rows and a plot
   gain    fusion against single view (the issue's "fusion >= 15 % lower MPJPE than single
-          view"): the test split's MPJPE, all joints and the hidden ones, of a fusion model and
-          single-view models from the ledger, and the relative difference, both decodings
+          view", occluded frames included): the test split's MPJPE (all frames, the occluded
+          frames, the hidden joints) of a fusion model and single-view models from the ledger
+          and their evaluations' results.json, and the relative difference, both decodings
   curve-rows
           the rows of docs/long_run_curve.csv for a run's exports: the test split with the
           official decoding from the ledger, val PCK from the run's val.csv
@@ -490,15 +491,34 @@ def report(args):
     return 0
 
 
-def fusion_gain(rows, fusion, singles):
-    """[{decoding, single, KIND_{mpjpe,hidden}: (fusion mm, single mm, % change)}] for each
-    decoding and each single-view label: the test split's newest row of each model with that
-    decoding's own smoothing; the change is (fusion - single) / single, negative when fusion is
-    better. A label without both rows of a decoding is left out of it."""
+GAIN_METRICS = ("mpjpe", "occluded", "hidden")  # all frames, occluded frames, hidden joints
+
+
+def _occluded_mpjpe(eval_dir, row, bench):
+    """The occluded-frame MPJPE of a ledger row's benchmark, from its evaluation's results.json
+    (the ledger keeps the hidden joints only), or NaN when that folder is gone."""
+    path = os.path.join(eval_dir, f"{row['split']}_{row['decoding']}_{row['label']}",
+                        "results.json")
+    try:
+        with open(path) as f:
+            return float(json.load(f)["results"][bench][row["label"]]["mpjpe_occluded_mm"])
+    except (OSError, KeyError, ValueError, TypeError):
+        return float("nan")
+
+
+def fusion_gain(rows, fusion, singles, eval_dir):
+    """[{decoding, single, KIND_{mpjpe,occluded,hidden}: (fusion mm, single mm, % change)}] for
+    each decoding and each single-view label: the test split's newest row of each model with
+    that decoding's own smoothing; the change is (fusion - single) / single, negative when
+    fusion is better. A label without both rows of a decoding is left out of it."""
     def newest(label, decoding):
         found = [r for r in rows if r["label"] == label and r["split"] == "test"
                  and r["decoding"] == decoding and r["subpixel_blur"] == decoding_blur(decoding)]
         return max(found, key=lambda r: r["scored_utc"]) if found else None
+
+    def value(row, b, m):
+        return (_occluded_mpjpe(eval_dir, row, b) if m == "occluded"
+                else float(row[f"{b}_{m}"]))
     out = []
     for decoding in DECODINGS:
         f = newest(fusion, decoding)
@@ -508,8 +528,8 @@ def fusion_gain(rows, fusion, singles):
                 continue
             entry = {"decoding": decoding, "single": single}
             for b in KINDS:
-                for m in ("mpjpe", "hidden"):
-                    a, c = float(f[f"{b}_{m}"]), float(s[f"{b}_{m}"])
+                for m in GAIN_METRICS:
+                    a, c = value(f, b, m), value(s, b, m)
                     entry[f"{b}_{m}"] = (a, c, 100.0 * (a - c) / c)
             out.append(entry)
     return out
@@ -517,13 +537,13 @@ def fusion_gain(rows, fusion, singles):
 
 def print_gain(entries, fusion):
     print(f"fusion ({fusion}) against single view, test split (MPJPE mm fusion / single view / "
-          "change %; all joints, then the hidden ones):")
+          "change %; all frames, the occluded frames, the hidden joints):")
     print("| decoding | single view | " + " | ".join(f"{b} {m}" for b in KINDS
-                                                   for m in ("all", "hidden")) + " |")
-    print("|---|---|" + "---|" * (2 * len(KINDS)))
+                                                   for m in GAIN_METRICS) + " |")
+    print("|---|---|" + "---|" * (len(GAIN_METRICS) * len(KINDS)))
     for e in entries:
         cells = [f"{a:.1f} / {c:.1f} / {g:+.1f} %" for b in KINDS
-                 for a, c, g in (e[f"{b}_mpjpe"], e[f"{b}_hidden"])]
+                 for a, c, g in (e[f"{b}_{m}"] for m in GAIN_METRICS)]
         print(f"| {e['decoding']} | {e['single']} | " + " | ".join(cells) + " |")
 
 
@@ -659,7 +679,8 @@ def main(argv=None):
             writer.writerows(rows)
         return 0
     if args.command == "gain":
-        entries = fusion_gain(read_ledger(args.exports), args.fusion, args.single)
+        entries = fusion_gain(read_ledger(args.exports), args.fusion, args.single,
+                              args.eval_dir)
         if not entries:
             raise ValueError(f"--fusion/--single: no test-split rows of {args.fusion} together "
                              f"with any of {', '.join(args.single)} in the ledger (score --test)")

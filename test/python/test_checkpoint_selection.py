@@ -2,6 +2,8 @@
 least the margin under the shipped model's), the ledger, and a watch that scores each export of a
 run once (the evaluation itself is evaluate.py's, tested elsewhere; here a stand-in returns
 results in its format)."""
+import json
+import math
 import os
 import shutil
 
@@ -310,16 +312,25 @@ def test_fusion_gain_reads_the_test_rows_of_each_decoding(tmp_path, capsys):
                "subpixel_blur": cs.decoding_blur(decoding),
                **cs.row_from_results(results_for(label, {b: mpjpe for b in cs.KINDS}), label)}
         cs.append_ledger(str(exports), row)
-    entries = cs.fusion_gain(cs.read_ledger(str(exports)), "fusion", ["single", "other"])
+    for label, occluded in (("fusion", 70.0), ("single", 100.0)):  # official only
+        out = tmp_path / "eval" / f"test_official_{label}"
+        out.mkdir(parents=True)
+        (out / "results.json").write_text(json.dumps(
+            {"results": {b: {label: {"mpjpe_occluded_mm": occluded}} for b in cs.KINDS}}))
+    entries = cs.fusion_gain(cs.read_ledger(str(exports)), "fusion", ["single", "other"],
+                             str(tmp_path / "eval"))
     assert [(e["decoding"], e["single"]) for e in entries] == [
         ("defaults", "single"), ("official", "single"), ("official", "other")]
     a, c, g = entries[1]["h36m_s9_mpjpe"]
     assert (a, c) == (60.0, 80.0) and g == pytest.approx(-25.0)
     assert entries[1]["synth_seen_hidden"][2] == pytest.approx(100 * (90 - 110) / 110)
     assert entries[0]["synth_unseen_mpjpe"][2] == pytest.approx(-10.0)
-    assert cs.main(["--exports", str(exports), "gain", "--fusion", "fusion",
-                    "--single", "single"]) == 0
-    assert "| official | single | 60.0 / 80.0 / -25.0 %" in capsys.readouterr().out
+    assert entries[1]["h36m_s9_occluded"] == (70.0, 100.0, pytest.approx(-30.0))
+    assert all(math.isnan(x) for x in entries[0]["h36m_s9_occluded"])  # no results.json
+    assert cs.main(["--exports", str(exports), "--eval-dir", str(tmp_path / "eval"), "gain",
+                    "--fusion", "fusion", "--single", "single"]) == 0
+    assert ("| official | single | 60.0 / 80.0 / -25.0 % | 70.0 / 100.0 / -30.0 % | "
+            "90.0 / 110.0 / -18.2 %") in capsys.readouterr().out
     with pytest.raises(ValueError, match="no test-split rows of fusion"):
         cs.main(["--exports", str(exports), "gain", "--fusion", "fusion", "--single", "nope"])
 
