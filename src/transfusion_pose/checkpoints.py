@@ -1,6 +1,6 @@
 """Checkpoints of a training run: save / load / resume, and the weights a new run starts from
-(--init-from: an exported model or a checkpoint of this architecture; --init-backbone: a
-torchvision ResNet-50 or TransPose-R-A3 file, by key name).
+(--init-from: an exported model or a checkpoint of this architecture, any variant;
+--init-backbone: a torchvision ResNet-50 or TransPose-R-A3 file, by key name).
 
 A checkpoint (runs/<variant>/checkpoints/step_*.pt) is a dict step, model, optimizer,
 scheduler, best, config, args, torch_rng and, with --ema, ema: the long run resumes from such
@@ -62,8 +62,9 @@ def restore(ck, model, optimizer, scheduler):
 
 
 def initialise(model, args):
-    """The weights a new run starts from: --init-from (this architecture, strict), or
-    --init-backbone (by key name, reported), or the model's own initialisation."""
+    """The weights a new run starts from: --init-from (this architecture, strict; from another
+    variant the weights it shares, the others reported), or --init-backbone (by key name,
+    reported), or the model's own initialisation."""
     if args.init_from:
         state, dropped, fresh = carry_over(init_state(args.init_from, model.config), model)
         model.load_state_dict(state, strict=not fresh)

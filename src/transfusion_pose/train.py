@@ -57,8 +57,9 @@ def build_parser():
                         "were 22%% of a 2-core training step)")
     p.add_argument("--init-from", default=None,
                    help="start a new run from these weights (an exported .pt such as "
-                        "models/transfusion_pose.pt, or a training checkpoint); ignored when "
-                        "--resume finds a checkpoint")
+                        "models/transfusion_pose.pt, or a training checkpoint; of another "
+                        "--variant too: the single-view baseline from the fusion model drops "
+                        "its GPE projection); ignored when --resume finds a checkpoint")
     p.add_argument("--ema", type=float, default=0.0,
                    help="exponential moving average of the weights (e.g. 0.999): validation, "
                         "best.pt and the exports use the average (0: off)")
