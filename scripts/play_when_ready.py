@@ -21,44 +21,44 @@ import time
 
 import rosgraph
 import rospy
-import yaml
+
+from transfusion_pose.rig import load_rig
 
 
-def rig_topics(path):
-    with open(path) as f:
-        rig = yaml.safe_load(f)
-    cameras = rig.get("cameras") or []
-    fused = {name for pair in rig.get("pairs") or [] for name in pair}  # cameras with keypoints
-    return ([f"/{c['name']}/keypoints" for c in cameras if c["name"] in fused],
-            [c["image_topic"] for c in cameras if c["name"] in fused],
-            [c["camera_info_topic"] for c in cameras if c["name"] in fused])
+def rig_topics(rig):
+    """(keypoints, image, camera_info) topics of the cameras in a pair: those with keypoints."""
+    fused = [c for c in rig.cameras if any(c.name in pair for pair in rig.pairs)]
+    return ([f"/{c.name}/keypoints" for c in fused], [c.image_topic for c in fused],
+            [c.camera_info_topic for c in fused])
 
 
-def input_error(bag, rig, timeout, play_args=""):
-    """None, or a sentence naming the parameter and file that is wrong (checked before waiting
-    for the graph, so a typo is reported at once and not after the model has loaded)."""
-    if not bag or not rig:
-        return "~bag and ~rig are required"
+def read_inputs(bag, rig_path, timeout, play_args=""):
+    """(error, rig): error is None or a sentence naming the parameter and file that is wrong,
+    checked before waiting for the graph so that a typo is reported at once and not after the
+    model has loaded. The rig is read as the nodelets read it (load_rig): a rig they refuse is
+    refused here, not waited for until the timeout."""
+    if not bag or not rig_path:
+        return "~bag and ~rig are required", None
     if not os.path.isfile(bag):
         hint = ("" if os.path.isabs(bag) else
                 f" (relative to the node's directory {os.getcwd()}; give an absolute path)")
-        return f"~bag: no such file: {bag}{hint}"
+        return f"~bag: no such file: {bag}{hint}", None
     try:
-        keypoints = rig_topics(rig)[0]
-    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError) as e:
-        return f"~rig: cannot read the rig file {rig}: {type(e).__name__}: {e}"
-    if not keypoints:
-        return f"~rig: {rig} has no camera in a pair (nothing to wait for)"
+        rig = load_rig(rig_path)
+    except (OSError, ValueError) as e:  # load_rig's messages name the file and the key
+        return f"~rig: {e}", None
+    if not rig_topics(rig)[0]:
+        return f"~rig: {rig_path} has no camera in a pair (nothing to wait for)", None
     try:
         if not float(timeout) > 0:
             raise ValueError
     except (TypeError, ValueError):
-        return f"~timeout: expected seconds > 0, got {timeout!r}"
+        return f"~timeout: expected seconds > 0, got {timeout!r}", None
     try:
         shlex.split(play_args)
     except ValueError as e:
-        return f"~play_args: cannot split {play_args!r}: {e}"
-    return None
+        return f"~play_args: cannot split {play_args!r}: {e}", None
+    return None, rig
 
 
 def wait_for_graph(outputs, inputs, timeout, node="", node_topics=(), master=None,
@@ -94,9 +94,9 @@ def main():
     # First, so that /use_sim_time goes also when the node stops on a bad parameter.
     rospy.on_shutdown(lambda: rosgraph.Master(rospy.get_name()).deleteParam("/use_sim_time")
                       if rosgraph.Master(rospy.get_name()).hasParam("/use_sim_time") else None)
-    bag, rig = rospy.get_param("~bag", ""), rospy.get_param("~rig", "")
+    bag, rig_path = rospy.get_param("~bag", ""), rospy.get_param("~rig", "")
     timeout, play_args = rospy.get_param("~timeout", 120.0), rospy.get_param("~play_args", "")
-    error = input_error(bag, rig, timeout, play_args)
+    error, rig = read_inputs(bag, rig_path, timeout, play_args)
     if error:
         rospy.logfatal("play_when_ready: %s; not playing", error)
         return 2

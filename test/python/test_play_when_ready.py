@@ -1,11 +1,14 @@
-"""scripts/play_when_ready.py's wait for the graph: ready, timeout and shutdown are told apart (a
-launch stopped while the model loads is not reported as a graph that never came up)."""
+"""scripts/play_when_ready.py: the rig read as the nodelets read it, the topics of the paired
+cameras, and the wait for the graph (ready, timeout and shutdown told apart: a launch stopped while
+the model loads is not reported as a graph that never came up)."""
 import importlib.util
 import os
 
 import pytest
+import yaml
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
+RIGS = os.path.join(REPO, "test", "data", "rigs")
 
 
 @pytest.fixture(scope="module")
@@ -69,24 +72,39 @@ def test_waits_for_the_named_node_on_every_topic(pwr):
     assert (status, master.calls) == ("ready", 2)
 
 
+def test_topics_are_those_of_the_paired_cameras(pwr):
+    rig = pwr.load_rig(os.path.join(RIGS, "valid_two_cameras.yaml"))
+    assert pwr.rig_topics(rig) == (["/left/keypoints", "/right/keypoints"],
+                                   ["/left/image_raw", "/right/image_raw"],
+                                   ["/left/camera_info", "/right/camera_info"])
+
+
 def test_bad_parameters_name_the_parameter_and_file(pwr, tmp_path):
     bag = tmp_path / "x.bag"
     bag.write_bytes(b"")
-    rig = tmp_path / "rig.yaml"
-    rig.write_text("cameras:\n  - {name: cam1, image_topic: /cam1/image_raw, "
-                   "camera_info_topic: /cam1/camera_info}\n"
-                   "  - {name: cam2, image_topic: /cam2/image_raw, "
-                   "camera_info_topic: /cam2/camera_info}\npairs: [[cam1, cam2]]\n")
-    assert pwr.input_error(str(bag), str(rig), 120.0) is None
-    assert pwr.input_error("", str(rig), 120.0) == "~bag and ~rig are required"
-    assert pwr.input_error(str(tmp_path / "no.bag"), str(rig), 120.0).startswith(
-        "~bag: no such file: ")
-    error = pwr.input_error(str(bag), str(tmp_path / "no.yaml"), 120.0)
-    assert error.startswith("~rig: cannot read the rig file ") and "no.yaml" in error
+    rig = os.path.join(RIGS, "valid_two_cameras.yaml")
+
+    def error(*args):
+        return pwr.read_inputs(*args)[0]
+
+    assert error(str(bag), rig, 120.0) is None
+    assert pwr.read_inputs(str(bag), rig, 120.0)[1].names() == ["left", "right"]
+    assert error("", rig, 120.0) == "~bag and ~rig are required"
+    assert error(str(tmp_path / "no.bag"), rig, 120.0).startswith("~bag: no such file: ")
+    missing = error(str(bag), str(tmp_path / "no.yaml"), 120.0)
+    assert missing.startswith("~rig: ") and "no.yaml" in missing and "cannot read" in missing
+    # A rig the nodelets would refuse is refused here, with load_rig's message (file and key),
+    # not waited for until the timeout.
+    duplicate = error(str(bag), os.path.join(RIGS, "duplicate_pair.yaml"), 120.0)
+    assert duplicate.startswith("~rig: ") and "duplicate_pair.yaml" in duplicate
+    assert "'pairs'" in duplicate
+    with open(rig) as f:
+        data = yaml.safe_load(f)
+    data["cameras"], data["pairs"] = data["cameras"][:1], []  # the inline-intrinsics camera alone
     unpaired = tmp_path / "unpaired.yaml"
-    unpaired.write_text("cameras: []\npairs: []\n")
-    assert "has no camera in a pair" in pwr.input_error(str(bag), str(unpaired), 120.0)
-    assert pwr.input_error(str(bag), str(rig), "soon").startswith("~timeout: ")
-    assert pwr.input_error(str(bag), str(rig), 0).startswith("~timeout: ")
-    assert pwr.input_error(str(bag), str(rig), 120.0, "--loop -r 0.5") is None
-    assert pwr.input_error(str(bag), str(rig), 120.0, "-r '0.5").startswith("~play_args: ")
+    unpaired.write_text(yaml.safe_dump(data))
+    assert "has no camera in a pair" in error(str(bag), str(unpaired), 120.0)
+    assert error(str(bag), rig, "soon").startswith("~timeout: ")
+    assert error(str(bag), rig, 0).startswith("~timeout: ")
+    assert error(str(bag), rig, 120.0, "--loop -r 0.5") is None
+    assert error(str(bag), rig, 120.0, "-r '0.5").startswith("~play_args: ")
