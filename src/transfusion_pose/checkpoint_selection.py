@@ -22,7 +22,10 @@ per benchmark).
   gain    fusion against single view (the issue's "fusion >= 15 % lower MPJPE than single
           view", occluded frames included): the test split's MPJPE (all frames, the occluded
           frames, the hidden joints) of a fusion model and single-view models from the ledger
-          and their evaluations' results.json, and the relative difference, both decodings
+          and their evaluations' results.json, and the relative difference, both decodings;
+          --parts N evaluates them on N worlds of the test split instead (4 worlds of 25 frames
+          are noise-sized for a 15 % criterion) with 95 % intervals over the worlds, and
+          against the mean of the single-view models when there are several
   curve-rows
           the rows of docs/long_run_curve.csv for a run's exports: the test split with the
           official decoding from the ledger, val PCK from the run's val.csv
@@ -45,7 +48,10 @@ import shutil
 import sys
 import time
 
+import numpy as np
+
 from transfusion_pose.evaluate import BENCHMARKS, DEFAULT_BENCHMARKS, GROSS_ERROR_MM as GROSS_MM
+from transfusion_pose.evaluate import WORLD_MEANS
 from transfusion_pose.export import read_metadata
 from transfusion_pose.skeleton import JOINTS
 
@@ -243,14 +249,16 @@ class ScoringLock:
         self.f.close()
 
 
-def evaluate_model(model, label, split, decoding, out, args, benchmarks=None):
+def evaluate_model(model, label, split, decoding, out, args, benchmarks=None, parts=None):
     """Run evaluate.py (the C++ offline_pipeline, GT-root crops) on one model -> results dict;
-    `benchmarks` None: its default three."""
+    `benchmarks` None: its default three; `parts` None: the split's number of worlds."""
     from transfusion_pose import evaluate
     argv = ["--models", model, "--labels", label, "--split", split, "--reuse", "--out", out,
             "--threads", str(args.threads)] + DECODINGS[decoding]
     if benchmarks:
         argv += ["--benchmarks", *benchmarks]
+    if parts:
+        argv += ["--parts", str(parts)]
     if args.bench_dir:
         argv += ["--bench-dir", args.bench_dir]
     evaluate.main(argv)
@@ -547,6 +555,110 @@ def print_gain(entries, fusion):
         print(f"| {e['decoding']} | {e['single']} | " + " | ".join(cells) + " |")
 
 
+# GAIN_METRICS' keys in evaluate.py's per-world means (evaluate.WORLD_MEANS, in its order).
+GAIN_WORLD_KEYS = dict(zip(GAIN_METRICS, WORLD_MEANS))
+RESAMPLES = 2000
+
+
+def world_sums(results, bench, label, metric):
+    """(sums, counts) arrays over the worlds of one model's benchmark in an evaluate.py
+    results.json: each world's mean times the number of values it averages."""
+    mean_key, count_key = GAIN_WORLD_KEYS[metric]
+    worlds = results["results"][bench][label]["worlds"]
+    counts = np.array([w[count_key] for w in worlds], float)
+    means = np.nan_to_num(np.array([w[mean_key] for w in worlds], float))  # NaN only where n = 0
+    return means * counts, counts
+
+
+def paired_change(fusion, single, resamples=RESAMPLES, seed=0):
+    """(% change, 2.5th and 97.5th percentile) of (fusion - single) / single, the pooled means of
+    (sums, counts) over the same worlds, the interval by resampling the worlds with replacement
+    (both models together: the worlds, not the models, are what varies between test sets)."""
+    (fs, fc), (ss, sc) = fusion, single
+    if len(fs) != len(ss):
+        raise ValueError(f"the models were scored on {len(fs)} and {len(ss)} worlds")
+
+    def change(i):
+        return 100.0 * (fs[i].sum(-1) / fc[i].sum(-1)) / (ss[i].sum(-1) / sc[i].sum(-1)) - 100.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        point = float(change(np.arange(len(fs))))
+        rng = np.random.default_rng(seed)
+        draws = change(rng.integers(0, len(fs), size=(resamples, len(fs))))
+    lo, hi = np.nanpercentile(draws, [2.5, 97.5]) if np.isfinite(draws).any() else (np.nan,) * 2
+    return point, float(lo), float(hi)
+
+
+def fusion_gain_worlds(fusion, singles, resamples=RESAMPLES):
+    """[{decoding, single, KIND_METRIC: (fusion mm, single mm, % change, lo, hi)}] from evaluate.py
+    results.json contents: fusion {decoding: (label, results)}, singles {decoding: [(label,
+    results)]}. With several single-view models a row "mean of N" compares against their mean
+    per world (the export-to-export noise of the baseline averaged out)."""
+    out = []
+    for decoding, (flabel, fres) in fusion.items():
+        group = singles.get(decoding, [])
+        rows = [(label, [(label, res)]) for label, res in group]
+        if len(group) > 1:
+            rows.append((f"mean of {len(group)}", group))
+        for name, members in rows:
+            entry = {"decoding": decoding, "single": name}
+            for b in KINDS:
+                for m in GAIN_METRICS:
+                    f = world_sums(fres, b, flabel, m)
+                    each = [world_sums(res, b, label, m) for label, res in members]
+                    s = tuple(np.mean([e[i] for e in each], axis=0) for i in range(2))
+                    change, lo, hi = paired_change(f, s, resamples)
+                    entry[f"{b}_{m}"] = (f[0].sum() / f[1].sum(), s[0].sum() / s[1].sum(),
+                                         change, lo, hi)
+            out.append(entry)
+    return out
+
+
+def print_gain_worlds(entries, fusion, parts, frames):
+    print(f"fusion ({fusion}) against single view, test split of {parts} worlds x {frames} frames "
+          "(MPJPE mm fusion / single view / change % [95 % interval over worlds]; all frames, the "
+          "occluded frames, the hidden joints):")
+    print("| decoding | single view | " + " | ".join(f"{b} {m}" for b in KINDS
+                                                   for m in GAIN_METRICS) + " |")
+    print("|---|---|" + "---|" * (len(GAIN_METRICS) * len(KINDS)))
+    for e in entries:
+        cells = [f"{a:.1f} / {c:.1f} / {g:+.1f} % [{lo:+.1f}, {hi:+.1f}]" for b in KINDS
+                 for a, c, g, lo, hi in (e[f"{b}_{m}"] for m in GAIN_METRICS)]
+        print(f"| {e['decoding']} | {e['single']} | " + " | ".join(cells) + " |")
+
+
+def ledger_model(rows, label):
+    """The model file of the newest ledger row labelled `label`."""
+    found = [r for r in rows if r["label"] == label]
+    if not found:
+        raise ValueError(f"--fusion/--single: {label} is not in the ledger (score it first)")
+    model = max(found, key=lambda r: r["scored_utc"])["model"]
+    if not os.path.isfile(model):
+        raise ValueError(f"--fusion/--single: {label}'s model {model} is gone")
+    return model
+
+
+def gain_on_worlds(args, evaluate_fn=evaluate_model):
+    """`gain --parts N`: evaluate the fusion and single-view models (files from the ledger) on N
+    worlds of the test split, both decodings (reusing pose files of an earlier run), and print
+    the change with intervals over the worlds."""
+    rows = read_ledger(args.exports)
+    models = {label: ledger_model(rows, label) for label in [args.fusion, *args.single]}
+    fusion, singles, frames = {}, {}, None
+    for decoding in DECODINGS:
+        for label, model in models.items():
+            out = os.path.join(args.eval_dir, f"test{args.parts}_{decoding}_{label}")
+            with ScoringLock(args.exports):
+                res = evaluate_fn(model, label, "test", decoding, out, args, parts=args.parts)
+            frames = res.get("frames_per_part", frames)
+            if label == args.fusion:
+                fusion[decoding] = (label, res)
+            else:
+                singles.setdefault(decoding, []).append((label, res))
+    print_gain_worlds(fusion_gain_worlds(fusion, singles, args.resamples), args.fusion,
+                      args.parts, frames)
+    return 0
+
+
 CURVE_METRICS = ("mpjpe", "collapse", "jdr")  # the curve's columns per kind, in its order
 CURVE_FIELDS = (["run", "stage", "pairs_k"] + [f"{b}_{m}" for m in CURVE_METRICS for b in KINDS]
                 + ["val_pck"])
@@ -636,6 +748,12 @@ def build_parser():
     g = sub.add_parser("gain", help="fusion against single view on the test split")
     g.add_argument("--fusion", required=True, help="the fusion model's ledger label")
     g.add_argument("--single", nargs="+", required=True, help="single-view models' ledger labels")
+    g.add_argument("--parts", type=int, default=None,
+                   help="evaluate the models (files from the ledger) on this many worlds of the "
+                   "test split instead of reading the ledger's 4, with 95 %% intervals over the "
+                   "worlds")
+    g.add_argument("--resamples", type=int, default=RESAMPLES,
+                   help="bootstrap resamples of the worlds for --parts")
     c = sub.add_parser("curve-rows", help="docs/long_run_curve.csv rows of a chain's exports")
     c.add_argument("--run", default=None, help="the training run's --out folder (val_pck from its "
                    "val.csv; without it the column is empty)")
@@ -678,6 +796,11 @@ def main(argv=None):
             writer = csv.DictWriter(sys.stdout, fieldnames=CURVE_FIELDS, lineterminator="\n")
             writer.writerows(rows)
         return 0
+    if args.command == "gain" and args.parts is not None:
+        if args.parts < 2 or args.resamples < 100:
+            raise ValueError(f"--parts/--resamples: expected >= 2 / >= 100, got {args.parts} / "
+                             f"{args.resamples}")
+        return gain_on_worlds(args)
     if args.command == "gain":
         entries = fusion_gain(read_ledger(args.exports), args.fusion, args.single,
                               args.eval_dir)

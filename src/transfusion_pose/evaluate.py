@@ -245,6 +245,9 @@ def evaluate_poses(pred, gt, jdr_radius_px):
         "gross_per_joint": [g / len(e) if e else nan for g, e in zip(gross, per_joint)],
         "occluded_frames": occluded_frames, "mpjpe_occluded_mm": mean(occl_err),
         "hidden_joints": len(hidden_err), "mpjpe_hidden_joints_mm": mean(hidden_err),
+        # how many values each mean averages (frames with a triangulated joint): what pooling
+        # worlds needs (world_means)
+        "scored_frames": len(frame_err), "scored_occluded_frames": len(occl_err),
         "jdr_threshold_px": jdr_radius_px,
         "jdr": float(np.nanmean(jdr_joint)) if jdr_count.any() else nan,
         "jdr_per_joint": [float(x) for x in jdr_joint],
@@ -255,6 +258,18 @@ def evaluate_poses(pred, gt, jdr_radius_px):
         "lr_collapse_2d": lr_2d[0] / lr_2d[1] if lr_2d[1] else nan,
         "lr_pairs_2d": int(lr_2d[1]),
     }
+
+
+# Each world's means and how many values each averages, for intervals over worlds (a world is one
+# rig, room and person: its frames are not independent of each other, the worlds are).
+WORLD_MEANS = (("mpjpe_mm", "scored_frames"), ("mpjpe_occluded_mm", "scored_occluded_frames"),
+               ("mpjpe_hidden_joints_mm", "hidden_joints"))
+
+
+def world_means(pred, gt, jdr_radius_px):
+    """{mean key: value, count key: n} of WORLD_MEANS for one world's pose files."""
+    m = evaluate_poses(pred, gt, jdr_radius_px)
+    return {k: m[k] for pair in WORLD_MEANS for k in pair}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -616,6 +631,7 @@ def main(argv=None):
         radius = args.jdr_radius if args.jdr_radius is not None else jdr_threshold(size)
         metrics = evaluate_poses(pooled(preds, names), pooled(gts, names), radius)
         metrics.update({"model": os.path.abspath(model), "pipeline_summaries": summaries,
+                        "worlds": [world_means(p, g, radius) for p, g in zip(preds, gts)],
                         "pipeline_wall_s": None if wall is None else round(wall, 2), "crop": args.crop,
                         "precision": args.precision, "view_rule": args.view_rule,
                         "subpixel": args.subpixel, "subpixel_blur": subpixel_blur(args),

@@ -7,6 +7,7 @@ import math
 import os
 import shutil
 
+import numpy as np
 import pytest
 import torch
 
@@ -333,6 +334,73 @@ def test_fusion_gain_reads_the_test_rows_of_each_decoding(tmp_path, capsys):
             "90.0 / 110.0 / -18.2 %") in capsys.readouterr().out
     with pytest.raises(ValueError, match="no test-split rows of fusion"):
         cs.main(["--exports", str(exports), "gain", "--fusion", "fusion", "--single", "nope"])
+
+
+def world_results(label, worlds):
+    """evaluate.py's results.json content with per-world means: worlds {kind: [MPJPE mm]}, 25
+    frames a world, the occluded frames 10 mm and the hidden joints 40 mm above."""
+    def world(m):
+        return {"mpjpe_mm": m, "scored_frames": 25, "mpjpe_occluded_mm": m + 10.0,
+                "scored_occluded_frames": 20, "mpjpe_hidden_joints_mm": m + 40.0,
+                "hidden_joints": 30}
+    return {"frames_per_part": 25,
+            "results": {b: {label: {"worlds": [world(m) for m in ms]}} for b, ms in worlds.items()}}
+
+
+def test_the_change_over_worlds_pools_them_and_resamples_them_together():
+    def sums(means, counts):
+        return np.array(means, float) * counts, np.array(counts, float)
+    # 20 % lower on every world: no interval, whatever the worlds
+    point, lo, hi = cs.paired_change(sums([40, 80, 64], [25] * 3), sums([50, 100, 80], [25] * 3))
+    assert (point, lo, hi) == pytest.approx((-20.0, -20.0, -20.0))
+    # pooled by counts, not by worlds: (10 * 1 + 30 * 3) / 4 = 25 against 50
+    point = cs.paired_change(sums([10, 30], [1, 3]), sums([50, 50], [1, 3]))[0]
+    assert point == pytest.approx(-50.0)
+    # a gain on one world only: the interval spans from none to the gain of that world
+    point, lo, hi = cs.paired_change(sums([50, 50, 50, 25], [25] * 4), sums([50] * 4, [25] * 4))
+    assert point == pytest.approx(-12.5) and -50.0 <= lo < point < hi == pytest.approx(0.0)
+    with pytest.raises(ValueError, match="3 and 2 worlds"):
+        cs.paired_change(sums([1, 2, 3], [1] * 3), sums([1, 2], [1] * 2))
+
+
+def test_gain_on_more_worlds_evaluates_the_ledgers_files_and_compares_with_the_mean(tmp_path,
+                                                                                     capsys):
+    exports = tmp_path / "exports"
+    exports.mkdir()
+    for label in ("fusion", "sv_a", "sv_b"):
+        (exports / f"{label}.pt").write_bytes(b"model")
+        cs.append_ledger(str(exports), {**ledger_row(label, 0.0, "test"), "model": str(
+            exports / f"{label}.pt"), "scored_utc": "2026-12-24T00:00:00Z"})
+    worlds = {"fusion": [40.0, 40.0], "sv_a": [50.0, 50.0], "sv_b": [50.0, 30.0]}
+    calls = []
+
+    def evaluate(model, label, split, decoding, out, args, parts=None):
+        calls.append((os.path.basename(model), split, decoding, os.path.basename(out), parts))
+        return world_results(label, {b: worlds[label] for b in cs.KINDS})
+    args = cs.build_parser().parse_args(["--exports", str(exports), "--eval-dir", str(tmp_path),
+                                         "gain", "--fusion", "fusion", "--single", "sv_a", "sv_b",
+                                         "--parts", "2", "--resamples", "200"])
+    assert cs.gain_on_worlds(args, evaluate) == 0
+    assert calls[:3] == [("fusion.pt", "test", "defaults", "test2_defaults_fusion", 2),
+                         ("sv_a.pt", "test", "defaults", "test2_defaults_sv_a", 2),
+                         ("sv_b.pt", "test", "defaults", "test2_defaults_sv_b", 2)]
+    assert len(calls) == 6 and calls[3][2] == "official"
+    out = capsys.readouterr().out
+    assert "test split of 2 worlds x 25 frames" in out
+    assert "| defaults | sv_a | 40.0 / 50.0 / -20.0 % [-20.0, -20.0] | 50.0 / 60.0 / -16.7 %" in out
+    # the mean of the two per world (50, 40): 45 mm, -11.1 %
+    assert "| official | mean of 2 | 40.0 / 45.0 / -11.1 % [" in out
+    entries = cs.fusion_gain_worlds({"defaults": ("fusion", world_results("fusion", {
+        b: worlds["fusion"] for b in cs.KINDS}))}, {"defaults": [("sv_b", world_results("sv_b", {
+            b: worlds["sv_b"] for b in cs.KINDS}))]})
+    assert [e["single"] for e in entries] == ["sv_b"]  # no mean of one
+    assert entries[0]["synth_unseen_hidden"][:3] == (80.0, 80.0, pytest.approx(0.0))
+    with pytest.raises(ValueError, match="nope is not in the ledger"):
+        cs.main(["--exports", str(exports), "gain", "--fusion", "fusion", "--single", "nope",
+                 "--parts", "2"])
+    with pytest.raises(ValueError, match="--parts/--resamples"):
+        cs.main(["--exports", str(exports), "gain", "--fusion", "fusion", "--single", "sv_a",
+                 "--parts", "1"])
 
 
 def test_extra_benchmarks_are_recorded_beside_the_rule(tmp_path, capsys):

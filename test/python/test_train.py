@@ -352,7 +352,7 @@ def test_sample_cache_round_trip(tmp_path):
 # ------------------------------------------------------------------------------- evaluation
 
 def test_evaluate_poses_hand_made():
-    from transfusion_pose.evaluate import evaluate_poses, jdr_threshold, markdown_table
+    from transfusion_pose.evaluate import evaluate_poses, jdr_threshold, markdown_table, world_means
     J = 17
     gt3 = np.zeros((J, 3))
     gt = {"joint_names": None, "frames": [
@@ -388,6 +388,12 @@ def test_evaluate_poses_hand_made():
     gt["frames"][1]["views"]["d"] = {"joints_2d": [[10, 10]] * J, "visible": [False] * 3 + [True] * (J - 3)}
     m = evaluate_poses(pred, gt, jdr_threshold(128))
     assert m["hidden_joints"] == 1 and m["mpjpe_hidden_joints_mm"] == pytest.approx(30.0)
+    # what pooling worlds needs: each mean with the number of values it averages
+    assert m["scored_frames"] == 2 and m["scored_occluded_frames"] == 1
+    assert world_means(pred, gt, 6.4) == {
+        "mpjpe_mm": pytest.approx(20.0), "scored_frames": 2, "mpjpe_occluded_mm": pytest.approx(30.0),
+        "scored_occluded_frames": 1, "mpjpe_hidden_joints_mm": pytest.approx(30.0),
+        "hidden_joints": 1}
 
 
 def test_evaluate_poses_counts_left_right_collapse():
