@@ -644,7 +644,7 @@ def gain_on_worlds(args, evaluate_fn=evaluate_model):
     rows = read_ledger(args.exports)
     models = {label: ledger_model(rows, label) for label in [args.fusion, *args.single]}
     fusion, singles, frames = {}, {}, None
-    for decoding in DECODINGS:
+    for decoding in args.decodings:
         for label, model in models.items():
             out = os.path.join(args.eval_dir, f"test{args.parts}_{decoding}_{label}")
             with ScoringLock(args.exports):
@@ -752,6 +752,8 @@ def build_parser():
                    help="evaluate the models (files from the ledger) on this many worlds of the "
                    "test split instead of reading the ledger's 4, with 95 %% intervals over the "
                    "worlds")
+    g.add_argument("--decodings", nargs="+", choices=list(DECODINGS), default=list(DECODINGS),
+                   help="the decodings to compare (default: both)")
     g.add_argument("--resamples", type=int, default=RESAMPLES,
                    help="bootstrap resamples of the worlds for --parts")
     c = sub.add_parser("curve-rows", help="docs/long_run_curve.csv rows of a chain's exports")
@@ -802,8 +804,8 @@ def main(argv=None):
                              f"{args.resamples}")
         return gain_on_worlds(args)
     if args.command == "gain":
-        entries = fusion_gain(read_ledger(args.exports), args.fusion, args.single,
-                              args.eval_dir)
+        entries = [e for e in fusion_gain(read_ledger(args.exports), args.fusion, args.single,
+                                          args.eval_dir) if e["decoding"] in args.decodings]
         if not entries:
             raise ValueError(f"--fusion/--single: no test-split rows of {args.fusion} together "
                              f"with any of {', '.join(args.single)} in the ledger (score --test)")

@@ -330,8 +330,13 @@ def test_fusion_gain_reads_the_test_rows_of_each_decoding(tmp_path, capsys):
     assert all(math.isnan(x) for x in entries[0]["h36m_s9_occluded"])  # no results.json
     assert cs.main(["--exports", str(exports), "--eval-dir", str(tmp_path / "eval"), "gain",
                     "--fusion", "fusion", "--single", "single"]) == 0
+    out = capsys.readouterr().out
     assert ("| official | single | 60.0 / 80.0 / -25.0 % | 70.0 / 100.0 / -30.0 % | "
-            "90.0 / 110.0 / -18.2 %") in capsys.readouterr().out
+            "90.0 / 110.0 / -18.2 %") in out and "| defaults | single |" in out
+    assert cs.main(["--exports", str(exports), "--eval-dir", str(tmp_path / "eval"), "gain",
+                    "--fusion", "fusion", "--single", "single", "--decodings", "defaults"]) == 0
+    out = capsys.readouterr().out
+    assert "| defaults | single |" in out and "| official |" not in out
     with pytest.raises(ValueError, match="no test-split rows of fusion"):
         cs.main(["--exports", str(exports), "gain", "--fusion", "fusion", "--single", "nope"])
 
@@ -385,6 +390,10 @@ def test_gain_on_more_worlds_evaluates_the_ledgers_files_and_compares_with_the_m
                          ("sv_a.pt", "test", "defaults", "test2_defaults_sv_a", 2),
                          ("sv_b.pt", "test", "defaults", "test2_defaults_sv_b", 2)]
     assert len(calls) == 6 and calls[3][2] == "official"
+    args.decodings = ["official"]
+    calls.clear()
+    assert cs.gain_on_worlds(args, evaluate) == 0
+    assert [c[2] for c in calls] == ["official"] * 3
     out = capsys.readouterr().out
     assert "test split of 2 worlds x 25 frames" in out
     assert "| defaults | sv_a | 40.0 / 50.0 / -20.0 % [-20.0, -20.0] | 50.0 / 60.0 / -16.7 %" in out
