@@ -627,22 +627,26 @@ def print_gain_worlds(entries, fusion, parts, frames):
 
 
 def ledger_model(rows, label):
-    """The model file of the newest ledger row labelled `label`."""
+    """(label, model file): `label` itself when it is a file (labelled by its name, so that a
+    clean clone compares the shipped files), else the file of its newest ledger row."""
+    if os.path.isfile(label):
+        return os.path.splitext(os.path.basename(label))[0], label
     found = [r for r in rows if r["label"] == label]
     if not found:
         raise ValueError(f"--fusion/--single: {label} is not in the ledger (score it first)")
     model = max(found, key=lambda r: r["scored_utc"])["model"]
     if not os.path.isfile(model):
         raise ValueError(f"--fusion/--single: {label}'s model {model} is gone")
-    return model
+    return label, model
 
 
 def gain_on_worlds(args, evaluate_fn=evaluate_model):
-    """`gain --parts N`: evaluate the fusion and single-view models (files from the ledger) on N
-    worlds of the test split, both decodings (reusing pose files of an earlier run), and print
-    the change with intervals over the worlds."""
+    """`gain --parts N`: evaluate the fusion and single-view models (files, or labels of the
+    ledger) on N worlds of the test split, both decodings (reusing pose files of an earlier run),
+    and print the change with intervals over the worlds."""
     rows = read_ledger(args.exports)
-    models = {label: ledger_model(rows, label) for label in [args.fusion, *args.single]}
+    fusion_label, fusion_model = ledger_model(rows, args.fusion)
+    models = dict([(fusion_label, fusion_model)] + [ledger_model(rows, s) for s in args.single])
     fusion, singles, frames = {}, {}, None
     for decoding in args.decodings:
         for label, model in models.items():
@@ -650,11 +654,11 @@ def gain_on_worlds(args, evaluate_fn=evaluate_model):
             with ScoringLock(args.exports):
                 res = evaluate_fn(model, label, "test", decoding, out, args, parts=args.parts)
             frames = res.get("frames_per_part", frames)
-            if label == args.fusion:
+            if label == fusion_label:
                 fusion[decoding] = (label, res)
             else:
                 singles.setdefault(decoding, []).append((label, res))
-    print_gain_worlds(fusion_gain_worlds(fusion, singles, args.resamples), args.fusion,
+    print_gain_worlds(fusion_gain_worlds(fusion, singles, args.resamples), fusion_label,
                       args.parts, frames)
     return 0
 
@@ -746,8 +750,10 @@ def build_parser():
     add_extras(s)
     sub.add_parser("report", help="the ranking, the rule's verdict, card rows and the plot")
     g = sub.add_parser("gain", help="fusion against single view on the test split")
-    g.add_argument("--fusion", required=True, help="the fusion model's ledger label")
-    g.add_argument("--single", nargs="+", required=True, help="single-view models' ledger labels")
+    g.add_argument("--fusion", required=True,
+                   help="the fusion model's ledger label (with --parts: or its file)")
+    g.add_argument("--single", nargs="+", required=True,
+                   help="single-view models' ledger labels (with --parts: or their files)")
     g.add_argument("--parts", type=int, default=None,
                    help="evaluate the models (files from the ledger) on this many worlds of the "
                    "test split instead of reading the ledger's 4, with 95 %% intervals over the "

@@ -404,6 +404,14 @@ def test_gain_on_more_worlds_evaluates_the_ledgers_files_and_compares_with_the_m
             b: worlds["sv_b"] for b in cs.KINDS}))]})
     assert [e["single"] for e in entries] == ["sv_b"]  # no mean of one
     assert entries[0]["synth_unseen_hidden"][:3] == (80.0, 80.0, pytest.approx(0.0))
+    # files instead of labels (a clean clone has no ledger): labelled by their names
+    (tmp_path / "shipped.pt").write_bytes(b"model")
+    worlds["shipped"] = worlds["fusion"]
+    args.fusion, args.single = str(tmp_path / "shipped.pt"), ["sv_a"]
+    calls.clear()
+    assert cs.gain_on_worlds(args, evaluate) == 0
+    assert calls[0] == ("shipped.pt", "test", "official", "test2_official_shipped", 2)
+    assert "| official | sv_a | 40.0 / 50.0 / -20.0 %" in capsys.readouterr().out
     with pytest.raises(ValueError, match="nope is not in the ledger"):
         cs.main(["--exports", str(exports), "gain", "--fusion", "fusion", "--single", "nope",
                  "--parts", "2"])
