@@ -755,9 +755,8 @@ def build_parser():
     g.add_argument("--single", nargs="+", required=True,
                    help="single-view models' ledger labels (with --parts: or their files)")
     g.add_argument("--parts", type=int, default=None,
-                   help="evaluate the models (files from the ledger) on this many worlds of the "
-                   "test split instead of reading the ledger's 4, with 95 %% intervals over the "
-                   "worlds")
+                   help="evaluate the models on this many worlds of the test split instead of "
+                   "reading the ledger's 4, with 95 %% intervals over the worlds")
     g.add_argument("--decodings", nargs="+", choices=list(DECODINGS), default=list(DECODINGS),
                    help="the decodings to compare (default: both)")
     g.add_argument("--resamples", type=int, default=RESAMPLES,
