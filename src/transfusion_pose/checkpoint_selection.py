@@ -543,15 +543,17 @@ def fusion_gain(rows, fusion, singles, eval_dir):
     return out
 
 
-def print_gain(entries, fusion):
-    print(f"fusion ({fusion}) against single view, test split (MPJPE mm fusion / single view / "
-          "change %; all frames, the occluded frames, the hidden joints):")
+def print_gain(entries, title):
+    """The gain table: cells (fusion mm, single mm, % change[, interval low, high])."""
+    def cell(v):
+        text = f"{v[0]:.1f} / {v[1]:.1f} / {v[2]:+.1f} %"
+        return text + (f" [{v[3]:+.1f}, {v[4]:+.1f}]" if len(v) == 5 else "")
+    print(title)
     print("| decoding | single view | " + " | ".join(f"{b} {m}" for b in KINDS
                                                    for m in GAIN_METRICS) + " |")
     print("|---|---|" + "---|" * (len(GAIN_METRICS) * len(KINDS)))
     for e in entries:
-        cells = [f"{a:.1f} / {c:.1f} / {g:+.1f} %" for b in KINDS
-                 for a, c, g in (e[f"{b}_{m}"] for m in GAIN_METRICS)]
+        cells = [cell(e[f"{b}_{m}"]) for b in KINDS for m in GAIN_METRICS]
         print(f"| {e['decoding']} | {e['single']} | " + " | ".join(cells) + " |")
 
 
@@ -613,19 +615,6 @@ def fusion_gain_worlds(fusion, singles, resamples=RESAMPLES):
     return out
 
 
-def print_gain_worlds(entries, fusion, parts, frames):
-    print(f"fusion ({fusion}) against single view, test split of {parts} worlds x {frames} frames "
-          "(MPJPE mm fusion / single view / change % [95 % interval over worlds]; all frames, the "
-          "occluded frames, the hidden joints):")
-    print("| decoding | single view | " + " | ".join(f"{b} {m}" for b in KINDS
-                                                   for m in GAIN_METRICS) + " |")
-    print("|---|---|" + "---|" * (len(GAIN_METRICS) * len(KINDS)))
-    for e in entries:
-        cells = [f"{a:.1f} / {c:.1f} / {g:+.1f} % [{lo:+.1f}, {hi:+.1f}]" for b in KINDS
-                 for a, c, g, lo, hi in (e[f"{b}_{m}"] for m in GAIN_METRICS)]
-        print(f"| {e['decoding']} | {e['single']} | " + " | ".join(cells) + " |")
-
-
 def ledger_model(rows, label):
     """(label, model file): `label` itself when it is a file (labelled by its name, so that a
     clean clone compares the shipped files), else the file of its newest ledger row."""
@@ -658,8 +647,10 @@ def gain_on_worlds(args, evaluate_fn=evaluate_model):
                 fusion[decoding] = (label, res)
             else:
                 singles.setdefault(decoding, []).append((label, res))
-    print_gain_worlds(fusion_gain_worlds(fusion, singles, args.resamples), fusion_label,
-                      args.parts, frames)
+    print_gain(fusion_gain_worlds(fusion, singles, args.resamples),
+               f"fusion ({fusion_label}) against single view, test split of {args.parts} worlds x "
+               f"{frames} frames (MPJPE mm fusion / single view / change % [95 % interval over "
+               "worlds]; all frames, the occluded frames, the hidden joints):")
     return 0
 
 
@@ -814,7 +805,9 @@ def main(argv=None):
         if not entries:
             raise ValueError(f"--fusion/--single: no test-split rows of {args.fusion} together "
                              f"with any of {', '.join(args.single)} in the ledger (score --test)")
-        print_gain(entries, args.fusion)
+        print_gain(entries, f"fusion ({args.fusion}) against single view, test split (MPJPE mm "
+                   "fusion / single view / change %; all frames, the occluded frames, the hidden "
+                   "joints):")
         return 0
     if args.command == "score":
         labels = args.labels or [os.path.splitext(os.path.basename(m))[0] for m in args.models]
