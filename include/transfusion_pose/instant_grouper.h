@@ -3,7 +3,8 @@
 // has reported (and at least min_views did), or after the wait for views; then it and every older
 // pending instant go out, in stamp order, so the output never goes back in time. The wait is
 // max_wait, grown to 1.5x the 90th percentile of recent arrival spreads (first to last view of an
-// instant, late views included) and capped at camera_timeout / 2: one pair worker runs the pairs
+// instant; one sent out without a live camera's view counts by its late view) and capped at
+// camera_timeout / 2: one pair worker runs the pairs
 // in turn, so on a slow CPU the second pair's views come a whole inference later.
 // A dead or late camera never stalls the output: after camera_timeout it is not waited for; a
 // view for an instant already sent out is late and counted. A camera's stamp more than
@@ -123,7 +124,7 @@ class InstantGrouper {
     if (!slot) ++instant.count;
     slot = std::move(view);  // a repeat of the same camera and instant replaces the first
     instant.last_arrival = now;
-    if (complete(instant, now)) flushThrough(it, out);
+    if (complete(instant, now)) flushThrough(it, now, out);
     return Arrival::kGrouped;
   }
 
@@ -133,7 +134,7 @@ class InstantGrouper {
     const double waited_enough = wait();
     for (auto it = pending_.begin(); it != pending_.end(); ++it)
       if (now - it->second.first_arrival >= waited_enough || complete(it->second, now)) due = it;
-    if (due != pending_.end()) flushThrough(due, out);
+    if (due != pending_.end()) flushThrough(due, now, out);
   }
 
   // Time went back (a stamp here, or the caller's clock): forget the old timeline. Its views still
@@ -167,7 +168,9 @@ class InstantGrouper {
     const double cap = std::max(options_.max_wait, 0.5 * options_.camera_timeout);
     if (spreads_.empty()) return options_.max_wait;
     std::vector<double> sorted = spreads_;
-    const auto p90 = sorted.begin() + static_cast<std::ptrdiff_t>(0.9 * (sorted.size() - 1));
+    // Nearest rank: of two spreads the larger, not the smaller.
+    const auto rank = static_cast<std::ptrdiff_t>(std::ceil(0.9 * sorted.size())) - 1;
+    const auto p90 = sorted.begin() + rank;
     std::nth_element(sorted.begin(), p90, sorted.end());
     return std::clamp(1.5 * *p90, options_.max_wait, cap);
   }
@@ -215,7 +218,7 @@ class InstantGrouper {
     next_spread_ = (next_spread_ + 1) % kSpreads;
   }
 
-  void flushThrough(Iterator last, std::vector<Instant>* out) {
+  void flushThrough(Iterator last, double now, std::vector<Instant>* out) {
     const auto end = std::next(last);
     for (auto it = pending_.begin(); it != end; ++it) {
       Instant& instant = it->second;
@@ -225,7 +228,9 @@ class InstantGrouper {
       }
       last_published_ = has_published_ ? std::max(last_published_, it->first) : it->first;
       has_published_ = true;
-      addSpread(instant.last_arrival - instant.first_arrival);
+      // Without a live camera's view the spread is not known yet: its late view records it (a
+      // spread of what came would pull the wait down just when it is too short).
+      if (complete(instant, now)) addSpread(instant.last_arrival - instant.first_arrival);
       sent_.emplace_back(it->first, instant.first_arrival);
       if (sent_.size() > kSent) sent_.pop_front();
       out->push_back(std::move(instant));

@@ -48,9 +48,14 @@ std::vector<LocaliserPeak> decodeLocaliserPeaks(const float* heatmap, int h, int
 // 3D roots from the peaks of several views (cameras[v] <-> peaks[v]), best first: every pair of
 // peaks of two views whose rays pass within max_ray_distance (in front of both cameras) is a
 // candidate, scored by the views that support it; candidates within merge_distance are merged.
+// With `track` (the root being followed) and no candidate, one view with a peak whose ray passes
+// within merge_distance of the track confirms it (it comes back as the one root): a pair's two
+// views triangulate no root far more often than both miss the person, and one such miss would
+// end a live track.
 std::vector<LocalisedRoot> localiseRoots(const std::vector<const CameraModel*>& cameras,
                                          const std::vector<std::vector<LocaliserPeak>>& peaks,
-                                         const PersonLocaliserOptions& options);
+                                         const PersonLocaliserOptions& options,
+                                         const Eigen::Vector3d* track = nullptr);
 
 class PersonLocaliser {
  public:
@@ -63,9 +68,10 @@ class PersonLocaliser {
 
   // Peaks of one BGR CV_8UC3 full frame (throws std::invalid_argument on another type).
   std::vector<LocaliserPeak> peaks(const cv::Mat& frame);
-  // Peaks of every view, then localiseRoots.
+  // Peaks of every view, then localiseRoots (with the track being confirmed, if any).
   std::vector<LocalisedRoot> locate(const std::vector<cv::Mat>& frames,
-                                    const std::vector<const CameraModel*>& cameras);
+                                    const std::vector<const CameraModel*>& cameras,
+                                    const Eigen::Vector3d* track = nullptr);
 
   const PersonLocaliserOptions& options() const;
   int inputSize() const;

@@ -94,7 +94,8 @@ Eigen::Vector3d nearestToRays(const std::vector<Eigen::Vector3d>& centres,
 
 std::vector<LocalisedRoot> localiseRoots(const std::vector<const CameraModel*>& cameras,
                                          const std::vector<std::vector<LocaliserPeak>>& peaks,
-                                         const PersonLocaliserOptions& options) {
+                                         const PersonLocaliserOptions& options,
+                                         const Eigen::Vector3d* track) {
   if (cameras.size() != peaks.size())
     throw std::invalid_argument("localiseRoots: one peak list per camera expected");
   const size_t n = cameras.size();
@@ -153,6 +154,26 @@ std::vector<LocalisedRoot> localiseRoots(const std::vector<const CameraModel*>& 
     for (const LocalisedRoot& r : roots)
       merged |= (r.position - c.position).norm() < options.merge_distance;
     if (!merged) roots.push_back(c);
+  }
+  if (roots.empty() && track != nullptr && track->allFinite()) {
+    // The track's own rule: a peak whose ray passes within merge_distance of it is the same
+    // person (the track lags a moving person, so the image-space support radius is too tight).
+    LocalisedRoot confirmed;
+    confirmed.position = *track;
+    for (size_t v = 0; v < n; ++v) {
+      const Eigen::Vector3d to_root = *track - cameras[v]->centre();
+      double best = 0;
+      for (size_t k = 0; k < peaks[v].size(); ++k) {
+        const double along = to_root.dot(rays[v][k]);
+        if (along > 0 && (to_root - along * rays[v][k]).norm() <= options.merge_distance)
+          best = std::max(best, peaks[v][k].score);
+      }
+      if (best > 0) {
+        confirmed.score += best;
+        ++confirmed.views;
+      }
+    }
+    if (confirmed.views > 0) roots.push_back(confirmed);
   }
   return roots;
 }
@@ -262,13 +283,14 @@ std::vector<LocaliserPeak> PersonLocaliser::peaks(const cv::Mat& frame) {
 }
 
 std::vector<LocalisedRoot> PersonLocaliser::locate(const std::vector<cv::Mat>& frames,
-                                                   const std::vector<const CameraModel*>& cameras) {
+                                                   const std::vector<const CameraModel*>& cameras,
+                                                   const Eigen::Vector3d* track) {
   if (frames.size() != cameras.size())
     throw std::invalid_argument("PersonLocaliser::locate: one frame per camera expected");
   std::vector<std::vector<LocaliserPeak>> all;
   all.reserve(frames.size());
   for (const cv::Mat& f : frames) all.push_back(peaks(f));
-  return localiseRoots(cameras, all, impl_->options);
+  return localiseRoots(cameras, all, impl_->options, track);
 }
 
 }  // namespace transfusion_pose

@@ -8,6 +8,7 @@
 #include <memory>
 #include <mutex>
 #include <opencv2/core.hpp>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -47,6 +48,12 @@ class CropState {
                     double confirm_period) const {
     std::lock_guard<std::mutex> lock(mutex_);
     return policy_.localiserDue(cameras, time, last_run, confirm_period);
+  }
+  // The root being followed at `time`, if the track is fresh (the localiser confirms it).
+  std::optional<Eigen::Vector3d> trackedRoot(double time) const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!policy_.tracking(time)) return std::nullopt;
+    return policy_.root();
   }
   bool applyLocaliser(const Eigen::Vector3d* root, double time, double merge_distance) {
     std::lock_guard<std::mutex> lock(mutex_);

@@ -15,6 +15,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <pluginlib/class_list_macros.hpp>
 #include <string>
 #include <thread>
@@ -325,7 +326,12 @@ bool PairFusionNodelet::localise(PairInput& pair, const PairSet& set,
     return true;
   // No fresh ROIs or skeleton (or time to confirm the skeleton): find the person in the pair's
   // full frames.
-  const auto roots = models_.localiser->locate({images[0], images[1]}, {&models[0], &models[1]});
+  // A fresh track is confirmed by one view's peak: the pair's two views often triangulate no
+  // root while the person is there (the card's recall per view: 86.5 %); a miss costs the pair's
+  // views.
+  const std::optional<Eigen::Vector3d> track = crops_->trackedRoot(stamp);
+  const auto roots = models_.localiser->locate({images[0], images[1]}, {&models[0], &models[1]},
+                                               track ? &*track : nullptr);
   pair.localiser_time = stamp;
   const bool seed = crops_->applyLocaliser(roots.empty() ? nullptr : &roots[0].position, stamp,
                                            models_.localiser->options().merge_distance);

@@ -414,7 +414,8 @@ int main(int argc, char** argv) {
             seen.push_back(camera_ptrs[c]);
           }
         const auto t0 = std::chrono::steady_clock::now();
-        const auto roots = localiser->locate(frames, seen);
+        const auto roots =
+            localiser->locate(frames, seen, policy.tracking(t) ? &policy.root() : nullptr);
         localiser_ms +=
             std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
                 .count();

@@ -317,3 +317,27 @@ TEST(InstantGrouper, FrozenStampsAreLateNotNewInstants) {
   EXPECT_EQ(g.counters().late, 38u);
   EXPECT_EQ(g.counters().restarts, 0u);
 }
+
+TEST(InstantGrouper, AtAStartOnlyTheFirstInstantMissesALateView) {
+  // One pair worker on a slow CPU: cameras 0 and 1 report first, camera 2 (the next pair's, or a
+  // stand-in pair's one view) 0.25 s later, more than the least wait. The first instant goes out
+  // without it (nothing is known yet), and that is no spread of 0 s: its late view teaches the
+  // wait, so from the second instant on every instant has all three views.
+  InstantGrouperOptions options;
+  options.max_wait = 0.15;
+  Grouper g(3, options);
+  Instants out;
+  for (int i = 0; i < 8; ++i) {
+    const double t = 10.0 + 0.1 * i, now = 0.3 * i;
+    g.add(0, t, 0, now, &out);
+    g.add(1, t, 1, now, &out);
+    g.poll(now + 0.16, &out);
+    g.add(2, t, 2, now + 0.25, &out);
+    g.poll(now + 0.29, &out);
+  }
+  ASSERT_EQ(out.size(), 8u);
+  EXPECT_EQ(out[0].count, 2);
+  for (size_t i = 1; i < out.size(); ++i) EXPECT_EQ(out[i].count, 3) << "instant " << i;
+  EXPECT_EQ(g.counters().late, 1u);
+  EXPECT_NEAR(g.wait(), 1.5 * 0.25, 1e-9);
+}

@@ -113,6 +113,31 @@ TEST(LocaliseRoots, NeedsTwoViewsAndOneListPerCamera) {
   EXPECT_THROW(localiseRoots(ptrs, peaks, PersonLocaliserOptions()), std::invalid_argument);
 }
 
+TEST(LocaliseRoots, OneViewsPeakConfirmsTheTrackNotAnotherPlace) {
+  const auto cams = h36mCameras();
+  const Eigen::Vector3d track(0.2, 0.1, 0.95);
+  std::vector<const CameraModel*> ptrs{&cams[0], &cams[1]};  // one pair's views
+  // The second view misses the person: no two views triangulate.
+  std::vector<std::vector<LocaliserPeak>> peaks{
+      {peakAt(cams[0], track + Eigen::Vector3d(0.03, 0, 0))}, {}};
+  const PersonLocaliserOptions options;
+  EXPECT_TRUE(localiseRoots(ptrs, peaks, options).empty());  // no track: nobody
+  const auto confirmed = localiseRoots(ptrs, peaks, options, &track);
+  ASSERT_EQ(confirmed.size(), 1u);
+  EXPECT_EQ(confirmed[0].views, 1);
+  EXPECT_NEAR(confirmed[0].score, 0.9, 1e-9);
+  EXPECT_TRUE(confirmed[0].position.isApprox(track));
+  // A peak far from the track's projection is no support: the track ends.
+  const Eigen::Vector3d elsewhere = track + Eigen::Vector3d(1.5, 1.0, 0);
+  EXPECT_TRUE(localiseRoots(ptrs, peaks, options, &elsewhere).empty());
+  // Two views that triangulate a root answer with it, track or not.
+  peaks[1] = {peakAt(cams[1], track + Eigen::Vector3d(0.03, 0, 0))};
+  const auto found = localiseRoots(ptrs, peaks, options, &elsewhere);
+  ASSERT_EQ(found.size(), 1u);
+  EXPECT_EQ(found[0].views, 2);
+  EXPECT_LT((found[0].position - track).norm(), 0.05);
+}
+
 TEST(PersonLocaliser, LoadErrorsNameTheFile) {
   const std::string missing = "/nonexistent/localiser.pt";
   try {
