@@ -1,7 +1,8 @@
 #!/usr/bin/python3
 """rostest: fast.bag at 30 Hz (or faster, overload_fast.test), faster than the network runs; the
-overload (input instants per skeleton) is measured and logged. The pair nodelet drops stale sets (counted in its diagnostics) instead of
-queueing them, so the latency stays bounded, and its pairs process the same instants, so the
+overload (input instants per skeleton) is measured and logged. The pair nodelet drops stale sets
+(counted in its diagnostics) instead of queueing them, so the latency stays bounded, and its
+pairs process the same instants, so the
 skeletons keep the views of all four cameras (once the triangulation's wait for views has seen
 the pairs' turns)."""
 import os
