@@ -49,6 +49,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>rospy</exec_depend>
   <exec_depend>rosbag</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>tf2_tools</exec_depend>
   <exec_depend>rviz</exec_depend>
 

@@ -5,8 +5,11 @@
 38 of 100 frames were lost at the default 2 s). This node instead waits until the pair nodelet
 advertises every camera's keypoints and the triangulation nodelet its skeleton (the model is
 loaded), and until every image topic of the rig has a subscriber, then runs `rosbag play --clock`
-with the given arguments. On shutdown it deletes /use_sim_time, which replay.launch set, so a live
-launch after it does not run on a stopped clock.
+with the given arguments, paused until the graph is connected to every image and camera_info
+topic of the paired cameras (the player's own bus info says so), and ~wait_for_node to the
+keypoints and skeleton (20 s at most), so neither a pair nor the recorder misses the first
+frames. On shutdown it deletes /use_sim_time, which replay.launch set, so a live launch after it
+does not run on a stopped clock.
 
 Private parameters: ~bag (required), ~rig (required), ~play_args (extra rosbag play arguments,
 e.g. "--loop -r 0.5"), ~timeout (s to wait for the graph, default 120), ~wait_for_node (a node,
@@ -18,9 +21,11 @@ import shlex
 import subprocess
 import sys
 import time
+from xmlrpc.client import ServerProxy
 
 import rosgraph
 import rospy
+from std_srvs.srv import SetBool
 
 from transfusion_pose.rig import load_rig
 
@@ -86,6 +91,86 @@ def wait_for_graph(outputs, inputs, timeout, node="", node_topics=(), master=Non
     return "timeout", missing
 
 
+def wait_for_connections(topics, timeout, exclude=(), to=None, master=None, bus_info=None,
+                         stopped=rospy.is_shutdown, period=0.1):
+    """("ready", []) once a node not in `exclude` (or the node `to`) is connected to the publisher
+    of every topic (its bus info lists an outbound, connected link to that node), ("timeout",
+    missing) after
+    `timeout` s, ("shutdown", missing). The bag waits paused meanwhile: a recorder that
+    subscribes to the camera_info topics lets `rosbag play --wait-for-subscribers` start while a
+    pair's synchroniser is not yet connected (seen on a loaded machine: one pair without the first
+    37 of 60 sets). `bus_info(node)` answers the node's getBusInfo list."""
+    master = master or rosgraph.Master(rospy.get_name())
+    if bus_info is None:
+        def bus_info(node):
+            return ServerProxy(master.lookupNode(node)).getBusInfo(rospy.get_name())[2]
+    deadline = time.time() + timeout
+    missing = list(topics)
+    while time.time() < deadline:
+        if stopped():
+            return "shutdown", missing
+        publishers = dict(master.getSystemState()[0])
+        connected = set()
+        for node in {n for t in topics for n in publishers.get(t, [])}:
+            try:
+                info = bus_info(node)
+            except Exception:  # a node going away between the two calls
+                continue
+            # (connection id, destination caller id, direction, transport, topic, connected, ...)
+            connected |= {e[4] for e in info if e[2] == "o" and e[5] and
+                          (e[1] == to if to else e[1] not in exclude)}
+        missing = [t for t in topics if t not in connected]
+        if not missing:
+            return "ready", []
+        time.sleep(period)
+    return "timeout", missing
+
+
+def player_node(topics, before, master=None, timeout=30.0, period=0.1):
+    """The node that started publishing `topics` (the rosbag player: its name is anonymous), or
+    None after `timeout` s. `before`: the publishers of those topics before it started."""
+    master = master or rosgraph.Master(rospy.get_name())
+    deadline = time.time() + timeout
+    while time.time() < deadline and not rospy.is_shutdown():
+        publishers = dict(master.getSystemState()[0])
+        new = {n for t in topics for n in publishers.get(t, [])} - set(before)
+        if new:
+            return sorted(new)[0]
+        time.sleep(period)
+    return None
+
+
+def start_when_connected(topics, before, exclude, recorder="", outputs=(), timeout=20.0):
+    """Unpauses the player once the graph is connected to every one of `topics` and `recorder`
+    (if any) to every one of `outputs` (or after `timeout` s, with a warning naming what is not
+    connected)."""
+    node = player_node(topics, before)
+    if node is None:
+        rospy.logwarn("play_when_ready: no player publishes %s; not waiting for connections",
+                      topics[0])
+        return
+    t0 = time.time()
+    status, missing = wait_for_connections(topics, timeout, exclude)
+    if status == "ready" and recorder:
+        status, missing = wait_for_connections(outputs, max(0.0, timeout - (time.time() - t0)),
+                                               to=recorder)
+        missing = [f"{recorder} on {t}" for t in missing]
+    if status == "timeout":
+        rospy.logwarn("play_when_ready: after %.0f s nothing of the graph is connected to %s; "
+                      "playing anyway", timeout, ", ".join(missing))
+    if status == "shutdown":
+        return
+    service = f"{node}/pause_playback"
+    try:
+        rospy.wait_for_service(service, timeout=10.0)
+        rospy.ServiceProxy(service, SetBool)(False)
+        rospy.loginfo("play_when_ready: graph connected to the bag's inputs after %.2f s; "
+                      "playing", time.time() - t0)
+    except (rospy.ROSException, rospy.ServiceException) as e:
+        rospy.logerr("play_when_ready: cannot unpause %s (%s); press space in its terminal",
+                     node, e)
+
+
 def main():
     if any(a in ("-h", "--help") for a in rospy.myargv()[1:]):
         print(__doc__)  # a node of private parameters: no argparse, but --help as the other scripts
@@ -114,9 +199,17 @@ def main():
         rospy.logfatal("play_when_ready: the graph is not up after %.0f s (missing %s); not playing %s",
                        timeout, ", ".join(missing), bag)
         return 1
-    time.sleep(2.0)  # subscribers listed by the master connect a moment later (0.5 s lost frames)
     rospy.loginfo("play_when_ready: graph ready after %.1f s; playing %s", time.time() - t0, bag)
-    player = subprocess.Popen(["rosbag", "play", "--clock"] + play_args + [bag])
+    # Paused until the graph is connected to every input topic (unless the user asked to start
+    # paused: then the user's key or service call starts it).
+    hold = "--pause" not in play_args
+    before = {n for t in images for n in dict(rosgraph.Master(rospy.get_name()).getSystemState()[0])
+              .get(t, [])}
+    player = subprocess.Popen(["rosbag", "play", "--clock"] + (["--pause"] if hold else []) +
+                              play_args + [bag])
+    if hold:
+        start_when_connected(images + infos, before, {node, rospy.get_name(), "/rosout"}, node,
+                             keypoints + ["/triangulation/skeleton"])
     while player.poll() is None and not rospy.is_shutdown():
         time.sleep(0.2)
     if player.poll() is None:

@@ -25,7 +25,7 @@ if [ "${SKIP_APT:-0}" != 1 ]; then
     libeigen3-dev libopencv-dev libyaml-cpp-dev nlohmann-json3-dev \
     libtorch-dev python3-torch libopenblas0-openmp \
     librostest-dev python3-rostest python3-roslaunch python3-rosbag rosout rosbash \
-    python3-rosnode python3-rostopic \
+    python3-rosnode python3-rostopic python3-std-srvs \
     python3-rospy python3-numpy python3-yaml python3-opencv python3-cv-bridge python3-tqdm \
     python3-matplotlib python3-pytest python3-sensor-msgs python3-geometry-msgs \
     python3-visualization-msgs python3-tf2-msgs python3-tf2-ros python3-diagnostic-msgs \

@@ -1,6 +1,7 @@
 """scripts/play_when_ready.py: the rig read as the nodelets read it, the topics of the paired
-cameras, and the wait for the graph (ready, timeout and shutdown told apart: a launch stopped while
-the model loads is not reported as a graph that never came up)."""
+cameras, the wait for the graph (ready, timeout and shutdown told apart: a launch stopped while
+the model loads is not reported as a graph that never came up), and the paused player's wait
+until the graph is connected to every input."""
 import importlib.util
 import os
 
@@ -70,6 +71,55 @@ def test_waits_for_the_named_node_on_every_topic(pwr):
                                    node_topics=["/cam1/camera_info"], master=master,
                                    stopped=lambda: False, period=0.0)
     assert (status, master.calls) == ("ready", 2)
+
+
+def test_plays_once_the_graph_is_connected_to_every_input(pwr):
+    # The player /play_1 publishes both topics; the recorder /rec connects at once, the pair
+    # nodelet /m to the image first and to the camera_info a poll later.
+    state = ([("/cam1/image_raw", ["/play_1"]), ("/cam1/camera_info", ["/play_1"])], [], [])
+    links = iter([
+        [[1, "/rec", "o", "TCPROS", "/cam1/camera_info", True]],
+        [[1, "/rec", "o", "TCPROS", "/cam1/camera_info", True],
+         [2, "/m", "o", "TCPROS", "/cam1/image_raw", True],
+         [3, "/m", "o", "TCPROS", "/cam1/camera_info", False]],  # not connected yet
+        [[1, "/rec", "o", "TCPROS", "/cam1/camera_info", True],
+         [2, "/m", "o", "TCPROS", "/cam1/image_raw", True],
+         [3, "/m", "o", "TCPROS", "/cam1/camera_info", True]],
+    ])
+    calls = []
+
+    def bus_info(node):
+        calls.append(node)
+        return next(links)
+
+    status, missing = pwr.wait_for_connections(
+        ["/cam1/image_raw", "/cam1/camera_info"], 5.0, exclude={"/rec"},
+        master=FakeMaster([state]), bus_info=bus_info, stopped=lambda: False, period=0.0)
+    assert (status, missing, calls) == ("ready", [], ["/play_1"] * 3)
+    only_rec = iter([[[1, "/rec", "o", "TCPROS", "/cam1/camera_info", True]]] * 1000)
+    status, missing = pwr.wait_for_connections(
+        ["/cam1/image_raw", "/cam1/camera_info"], 0.05, exclude={"/rec"},
+        master=FakeMaster([state]), bus_info=lambda node: next(only_rec), stopped=lambda: False,
+        period=0.01)
+    assert (status, missing) == ("timeout", ["/cam1/image_raw", "/cam1/camera_info"])
+    # to=: that node's link only (the recorder on the skeleton, not the graph's own links)
+    outputs = ([("/triangulation/skeleton", ["/manager"])], [], [])
+    graph_only = [[1, "/rviz", "o", "TCPROS", "/triangulation/skeleton", True]]
+    assert pwr.wait_for_connections(["/triangulation/skeleton"], 0.05, to="/rec",
+                                    master=FakeMaster([outputs]), bus_info=lambda n: graph_only,
+                                    stopped=lambda: False, period=0.01)[0] == "timeout"
+    assert pwr.wait_for_connections(["/triangulation/skeleton"], 1.0, to="/rviz",
+                                    master=FakeMaster([outputs]), bus_info=lambda n: graph_only,
+                                    stopped=lambda: False, period=0.0) == ("ready", [])
+
+
+def test_the_player_is_the_new_publisher(pwr):
+    before = ([("/cam1/image_raw", ["/camera_driver"])], [], [])
+    after = ([("/cam1/image_raw", ["/camera_driver", "/play_1798"])], [], [])
+    assert pwr.player_node(["/cam1/image_raw"], {"/camera_driver"},
+                           master=FakeMaster([before, after]), period=0.0) == "/play_1798"
+    assert pwr.player_node(["/cam1/image_raw"], {"/camera_driver"},
+                           master=FakeMaster([before]), timeout=0.05, period=0.01) is None
 
 
 def test_topics_are_those_of_the_paired_cameras(pwr):

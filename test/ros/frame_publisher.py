@@ -127,7 +127,7 @@ def main():
     ap.add_argument("--at", type=float, nargs="+", default=[30.0, 10.0],
                     help="--sizes: frame rates to give the bandwidth at")
     args, _ = ap.parse_known_args()  # roslaunch-style remappings pass through
-    _, cameras, _ = load_rig_cameras(args.rig)
+    _, cameras = load_rig_cameras(args.rig)
     frames = read_frames(args.bag, cameras)
     if not frames:
         sys.exit(f"frame_publisher: no complete frame in {args.bag}")

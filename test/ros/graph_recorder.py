@@ -23,17 +23,15 @@ GT_TOPIC = "/ground_truth/skeleton"
 
 
 def load_rig_cameras(path):
-    """-> world frame, list of camera dicts (name, image_topic, camera_info_topic, frame_id) of a
-    rig file, and the names of the cameras in its pairs."""
+    """-> list of camera dicts (name, image_topic, camera_info_topic, frame_id) of a rig file."""
     with open(path) as f:
         rig = yaml.safe_load(f)
-    paired = {name for pair in rig.get("pairs") or [] for name in pair}
-    return rig.get("world_frame", "world"), rig["cameras"], paired
+    return rig.get("world_frame", "world"), rig["cameras"]
 
 
 class GraphRecorder:
     def __init__(self, rig_path):
-        self.world_frame, self.cameras, self.paired = load_rig_cameras(rig_path)
+        self.world_frame, self.cameras = load_rig_cameras(rig_path)
         self.lock = threading.Lock()
         self.inputs = {c["name"]: {} for c in self.cameras}      # camera -> {stamp: wall}
         self.keypoints = {c["name"]: [] for c in self.cameras}   # camera -> [(wall, msg)]
@@ -62,8 +60,6 @@ class GraphRecorder:
         else:
             raise AssertionError(f"graph not up after {timeout} s: missing "
                                  f"{sorted(wanted - published)}")
-        if keypoints:
-            self._wait_for_pair_inputs()
         self._subs.append(rospy.Subscriber(SKELETON_TOPIC, Skeleton3D, self._on_skeleton,
                                            queue_size=100))
         self._subs.append(rospy.Subscriber(MARKERS_TOPIC, MarkerArray, self._on_markers,
@@ -80,25 +76,6 @@ class GraphRecorder:
                 c["camera_info_topic"], CameraInfo,
                 lambda m, n=name: self._on_input(n, m), queue_size=100))
         self._subs.append(rospy.Subscriber(GT_TOPIC, Skeleton3D, self._on_gt, queue_size=100))
-
-    def _wait_for_pair_inputs(self, timeout=15.0):
-        """Blocks until another node (the pair nodelet) subscribes to every camera's image (any
-        transport) and camera_info: this recorder's own camera_info subscriptions would otherwise
-        start the bag while a pair's synchroniser still misses its first sets."""
-        master, me = rosgraph.Master(rospy.get_name()), rospy.get_name()
-        paired = [c for c in self.cameras if c["name"] in self.paired]
-        deadline = time.time() + timeout
-        missing = []
-        while time.time() < deadline and not rospy.is_shutdown():
-            _, subscriptions, _ = master.getSystemState()
-            taken = {topic for topic, nodes in subscriptions if set(nodes) - {me}}
-            missing = [t for c in paired for t in (c["image_topic"], c["camera_info_topic"])
-                       if t not in taken and not any(x.startswith(t + "/") for x in taken)]
-            if not missing:
-                return
-            time.sleep(0.1)
-        rospy.logwarn("graph_recorder: no pair nodelet subscribes to %s after %.0f s; recording "
-                      "anyway", missing, timeout)
 
     def _append(self, target, msg):
         with self.lock:

@@ -117,7 +117,7 @@ def main():
                     help="s after the kill before phase 2 (triangulation ~camera_timeout 1 s)")
     args, _ = ap.parse_known_args()
     rospy.init_node("multi_host_check", disable_signals=True)
-    _, cameras, _ = load_rig_cameras(args.rig)
+    _, cameras = load_rig_cameras(args.rig)
     names = [c["name"] for c in cameras]
     rec = Recorder(names)
     failures = []

@@ -35,7 +35,7 @@ class CompressedInput(unittest.TestCase):
         cls.logs, cls.diagnostics = [], {}
         rospy.Subscriber("/rosout", Log, lambda m: cls.logs.append(m), queue_size=200)
         rospy.Subscriber("/diagnostics", DiagnosticArray, cls._on_diagnostics, queue_size=20)
-        _, cameras, _ = load_rig_cameras(rospy.get_param("~rig"))
+        _, cameras = load_rig_cameras(rospy.get_param("~rig"))
         # Loaded from here, once /rosout is heard: its FATAL line comes at once.
         time.sleep(1.0)
         cls.missing = subprocess.Popen(
