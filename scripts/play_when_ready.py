@@ -95,11 +95,10 @@ def wait_for_connections(topics, timeout, exclude=(), to=None, master=None, bus_
                          stopped=rospy.is_shutdown, period=0.1):
     """("ready", []) once a node not in `exclude` (or the node `to`) is connected to the publisher
     of every topic (its bus info lists an outbound, connected link to that node), ("timeout",
-    missing) after
-    `timeout` s, ("shutdown", missing). The bag waits paused meanwhile: a recorder that
-    subscribes to the camera_info topics lets `rosbag play --wait-for-subscribers` start while a
-    pair's synchroniser is not yet connected (seen on a loaded machine: one pair without the first
-    37 of 60 sets). `bus_info(node)` answers the node's getBusInfo list."""
+    missing) after `timeout` s, ("shutdown", missing). The bag waits paused meanwhile: a recorder
+    that subscribes to the camera_info topics lets `rosbag play --wait-for-subscribers` start
+    while a pair's synchroniser is not yet connected (seen in a CI run: one pair without the
+    first 37 of 60 sets). `bus_info(node)` answers the node's getBusInfo list."""
     master = master or rosgraph.Master(rospy.get_name())
     if bus_info is None:
         def bus_info(node):
@@ -156,8 +155,8 @@ def start_when_connected(topics, before, exclude, recorder="", outputs=(), timeo
                                                to=recorder)
         missing = [f"{recorder} on {t}" for t in missing]
     if status == "timeout":
-        rospy.logwarn("play_when_ready: after %.0f s nothing of the graph is connected to %s; "
-                      "playing anyway", timeout, ", ".join(missing))
+        rospy.logwarn("play_when_ready: after %.0f s not connected: %s; playing anyway", timeout,
+                      ", ".join(missing))
     if status == "shutdown":
         return
     service = f"{node}/pause_playback"
