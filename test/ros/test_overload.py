@@ -40,7 +40,9 @@ class Overload(unittest.TestCase):
 
     def test_latency_stays_bounded(self):
         latencies = [lat for _, lat in self.rec.skeleton_latencies()]
-        self.assertGreaterEqual(len(latencies), 5)
+        # At 2.5x the bag lasts 0.8 s: 6 skeletons on an idle 2-core machine (both pairs each
+        # instant), 4 beside a training run.
+        self.assertGreaterEqual(len(latencies), 3)
         self.assertLess(max(latencies), 2.0, f"{latencies}")
         tail = latencies[len(latencies) // 2:]
         self.assertLess(sum(tail) / len(tail), 1.0, f"{tail}")
@@ -53,7 +55,7 @@ class Overload(unittest.TestCase):
             skeletons = [msg for _, msg in self.rec.skeletons]
         # views of an instant: the cameras that contributed to its best-seen joint
         views = [max(msg.num_views) for msg in skeletons if len(msg.num_views)]
-        self.assertGreaterEqual(len(views), 5)
+        self.assertGreaterEqual(len(views), 3)
         mean = sum(views) / len(views)
         overload = len(self.rec.all_input_stamps()) / len(skeletons)
         rospy.loginfo("overload %.1fx (input instants per skeleton): views per skeleton mean %.2f "
