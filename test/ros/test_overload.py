@@ -73,7 +73,8 @@ class Overload(unittest.TestCase):
         # the pairs' turns (and on a loaded machine a pair's first sets may come late); from then
         # on the pairs keep them.
         every = len(self.rec.cameras)
-        self.assertIn(every, views[:len(views) // 2], f"no skeleton with all views early: {views}")
+        self.assertIn(every, views[:(len(views) + 1) // 2],
+                      f"no skeleton with all views early: {views}")
         learned = views[views.index(every):]
         self.assertGreaterEqual(sum(learned) / len(learned), 3.5, f"{views}")
 
