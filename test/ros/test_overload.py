@@ -40,8 +40,8 @@ class Overload(unittest.TestCase):
 
     def test_latency_stays_bounded(self):
         latencies = [lat for _, lat in self.rec.skeleton_latencies()]
-        # At 2.5x the bag lasts 0.8 s: 6 skeletons on an idle 2-core machine (both pairs each
-        # instant), 4 beside a training run.
+        # At 2.5x the 4-s bag lasts 1.6 s: 7-8 skeletons beside a training run (both pairs each
+        # instant); with 2 s of bag 4-6, too few to judge.
         self.assertGreaterEqual(len(latencies), 3)
         self.assertLess(max(latencies), 2.0, f"{latencies}")
         tail = latencies[len(latencies) // 2:]
