@@ -50,6 +50,18 @@ class Overload(unittest.TestCase):
                       len(latencies), len(self.rec.all_input_stamps()),
                       sum(latencies) / len(latencies), max(latencies))
 
+    def test_pairs_process_the_same_instants(self):
+        # The scheduler's promise, whatever the triangulation's wait makes of it: an instant one
+        # pair processed, every pair processed (its keypoints are out for every camera).
+        with self.rec.lock:
+            stamps = [{m.header.stamp.to_nsec() for _, m in msgs}
+                      for msgs in self.rec.keypoints.values()]
+        anyone, every = set.union(*stamps), set.intersection(*stamps)
+        self.assertGreaterEqual(len(anyone), 3)
+        rospy.loginfo("overload: %d of %d processed instants with every camera's keypoints",
+                      len(every), len(anyone))
+        self.assertGreaterEqual(len(every) / len(anyone), 0.8, f"{len(every)} of {len(anyone)}")
+
     def test_skeletons_keep_all_views(self):
         with self.rec.lock:
             skeletons = [msg for _, msg in self.rec.skeletons]
@@ -69,6 +81,8 @@ class Overload(unittest.TestCase):
                       {k: p.get("localiser found nobody")
                        for k, p in self.rec.pair_diagnostics().items()})
         self.assertGreater(overload, 1.5, "not overloaded: the test tests nothing")
+        if not rospy.get_param("~check_views", True):
+            return  # overload_fast: logged only (see overload_fast.test)
         # Until an instant came with every view, the wait for views has not seen the spread of
         # the pairs' turns (and on a loaded machine a pair's first sets may come late); from then
         # on the pairs keep them.
