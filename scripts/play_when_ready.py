@@ -66,6 +66,27 @@ def read_inputs(bag, rig_path, timeout, play_args=""):
     return None, rig
 
 
+def poll(missing_now, timeout, stopped, period, missing=()):
+    """The loop of every wait here: ("ready", []) once missing_now() names nothing, ("timeout",
+    what it named last) after `timeout` s, ("shutdown", the same) when stopped() comes first."""
+    deadline = time.time() + timeout
+    missing = list(missing)
+    while time.time() < deadline:
+        if stopped():
+            return "shutdown", missing
+        missing = missing_now()
+        if not missing:
+            return "ready", []
+        time.sleep(period)
+    return "timeout", missing
+
+
+def publishers_of(master, topics):
+    """The nodes that publish any of `topics`."""
+    publishers = dict(master.getSystemState()[0])
+    return {n for t in topics for n in publishers.get(t, [])}
+
+
 def wait_for_graph(outputs, inputs, timeout, node="", node_topics=(), master=None,
                    stopped=rospy.is_shutdown, period=0.2):
     """("ready", []) once every output topic is advertised, every input topic has a subscriber
@@ -73,22 +94,18 @@ def wait_for_graph(outputs, inputs, timeout, node="", node_topics=(), master=Non
     `timeout` s; ("shutdown", missing) when the node is shut down first (e.g. the launch is
     stopped while the model loads: no error then). `master` answers getSystemState()."""
     master = master or rosgraph.Master(rospy.get_name())
-    deadline = time.time() + timeout
-    missing = []
-    while time.time() < deadline:
-        if stopped():
-            return "shutdown", missing
+
+    def missing_now():
         published, subscribed, _ = master.getSystemState()
         advertised = {t for t, _ in published}
         listened = {t for t, nodes in subscribed if nodes}
         by_node = {t for t, nodes in subscribed if node in nodes}
-        missing = [t for t in outputs if t not in advertised] + [t for t in inputs if t not in listened]
+        missing = [t for t in outputs if t not in advertised]
+        missing += [t for t in inputs if t not in listened]
         if node:
             missing += [f"{node} on {t}" for t in node_topics if t not in by_node]
-        if not missing:
-            return "ready", []
-        time.sleep(period)
-    return "timeout", missing
+        return missing
+    return poll(missing_now, timeout, stopped, period)
 
 
 def wait_for_connections(topics, timeout, exclude=(), to=None, master=None, bus_info=None,
@@ -103,14 +120,10 @@ def wait_for_connections(topics, timeout, exclude=(), to=None, master=None, bus_
     if bus_info is None:
         def bus_info(node):
             return ServerProxy(master.lookupNode(node)).getBusInfo(rospy.get_name())[2]
-    deadline = time.time() + timeout
-    missing = list(topics)
-    while time.time() < deadline:
-        if stopped():
-            return "shutdown", missing
-        publishers = dict(master.getSystemState()[0])
+
+    def missing_now():
         connected = set()
-        for node in {n for t in topics for n in publishers.get(t, [])}:
+        for node in publishers_of(master, topics):
             try:
                 info = bus_info(node)
             except Exception:  # a node going away between the two calls
@@ -118,25 +131,21 @@ def wait_for_connections(topics, timeout, exclude=(), to=None, master=None, bus_
             # (connection id, destination caller id, direction, transport, topic, connected, ...)
             connected |= {e[4] for e in info if e[2] == "o" and e[5] and
                           (e[1] == to if to else e[1] not in exclude)}
-        missing = [t for t in topics if t not in connected]
-        if not missing:
-            return "ready", []
-        time.sleep(period)
-    return "timeout", missing
+        return [t for t in topics if t not in connected]
+    return poll(missing_now, timeout, stopped, period, missing=topics)
 
 
 def player_node(topics, before, master=None, timeout=30.0, period=0.1):
     """The node that started publishing `topics` (the rosbag player: its name is anonymous), or
     None after `timeout` s. `before`: the publishers of those topics before it started."""
     master = master or rosgraph.Master(rospy.get_name())
-    deadline = time.time() + timeout
-    while time.time() < deadline and not rospy.is_shutdown():
-        publishers = dict(master.getSystemState()[0])
-        new = {n for t in topics for n in publishers.get(t, [])} - set(before)
-        if new:
-            return sorted(new)[0]
-        time.sleep(period)
-    return None
+    new = set()
+
+    def missing_now():
+        new.update(publishers_of(master, topics) - set(before))
+        return [] if new else list(topics)
+    poll(missing_now, timeout, rospy.is_shutdown, period)
+    return sorted(new)[0] if new else None
 
 
 def start_when_connected(topics, before, exclude, recorder="", outputs=(), timeout=20.0):
@@ -202,8 +211,7 @@ def main():
     # Paused until the graph is connected to every input topic (unless the user asked to start
     # paused: then the user's key or service call starts it).
     hold = "--pause" not in play_args
-    before = {n for t in images for n in dict(rosgraph.Master(rospy.get_name()).getSystemState()[0])
-              .get(t, [])}
+    before = publishers_of(rosgraph.Master(rospy.get_name()), images)
     player = subprocess.Popen(["rosbag", "play", "--clock"] + (["--pause"] if hold else []) +
                               play_args + [bag])
     if hold:
