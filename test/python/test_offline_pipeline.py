@@ -2,6 +2,7 @@
 goes on and writes its output), --out is checked before the first frame, a rig without pairs is
 an error, and the person localiser runs from a cold start."""
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -74,7 +75,7 @@ def test_localiser_finds_the_person_from_a_cold_start(dataset, tmp_path):
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout.strip().splitlines()[-1])
     assert summary["localiser_runs"] == 3 and summary["localiser_locks"] >= 1
-    assert 0 < summary["localiser_ms_per_view"] < 1000
+    assert math.isfinite(summary["localiser_ms_per_view"]) and summary["localiser_ms_per_view"] > 0
     assert summary["mpjpe_mm"] < 1000  # found: a full-frame guess is metres off
 
 

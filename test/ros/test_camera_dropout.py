@@ -77,16 +77,19 @@ class CameraDropout(unittest.TestCase):
         latencies = {frame_of(s): lat for s, lat in self.rec.skeleton_latencies()}
         during = [lat for f, lat in latencies.items() if self.first <= f <= self.last]
         self.assertTrue(during)
-        # at most camera_timeout (1 s) of waiting for the silent camera, never per frame
-        self.assertLess(max(during), 2.5, f"{during}")
+        # At most camera_timeout of waiting for the silent camera, once, never per frame; no
+        # wall-clock constant: the rest is the graph's own promise (graph_recorder).
+        promised = self.rec.promised_latency()
+        timeout = rospy.get_param("~camera_timeout")
+        self.assertLess(max(during), timeout + 1.5 * promised, f"{during}, promised {promised}")
         late = [lat for f, lat in latencies.items() if self.first + 7 <= f <= self.last]
         self.assertTrue(late)
-        self.assertLess(max(late), 1.0, f"{late}")
+        self.assertLess(max(late), 1.5 * promised, f"{late}, promised {promised}")
         tri = self.rec.triangulation_diagnostics()
         self.assertGreater(int(tri.get("skeletons published (partial)", 0)), 0, f"{tri}")
         self.assertGreater(int(tri.get("skeletons published (all views)", 0)), 0, f"{tri}")
-        rospy.loginfo("dropout: latencies during the gap %s; triangulation %s",
-                      [round(x, 3) for x in during], tri)
+        rospy.loginfo("dropout: latencies during the gap %s (promised %.3f s); triangulation %s",
+                      [round(x, 3) for x in during], promised, tri)
 
 
 if __name__ == "__main__":

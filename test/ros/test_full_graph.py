@@ -113,11 +113,15 @@ class FullGraph(unittest.TestCase):
         self.assertTrue(latencies)
         tri = self.rec.triangulation_diagnostics()
         pairs = self.rec.pair_diagnostics()
+        promised = self.rec.promised_latency()
+        tail = latencies[len(latencies) // 2:]
         report = {
             "skeletons": len(self.rec.skeletons),
             "input_instants": len(self.rec.all_input_stamps()),
             "latency_wall_s_mean": sum(latencies) / len(latencies),
             "latency_wall_s_max": max(latencies),
+            "latency_wall_s_second_half_mean": sum(tail) / len(tail),
+            "latency_promised_s": promised,
             "triangulation": tri,
             "pairs": pairs,
             "mpjpe_mm": self.mpjpe_mm()[0],
@@ -128,7 +132,9 @@ class FullGraph(unittest.TestCase):
             with open(path, "w") as f:
                 json.dump(report, f, indent=1, default=str)
         rospy.loginfo("full graph: %s", json.dumps(report, default=str))
-        self.assertLess(max(latencies), 5.0)
+        # No backlog once started (as in test_overload.py): within the graph's own promise.
+        self.assertLess(sum(tail) / len(tail), promised, f"{tail}, promised {promised:.3f} s")
+        self.assertLess(max(tail), 1.5 * promised, f"{tail}, promised {promised:.3f} s")
 
     def mpjpe_mm(self):
         """(MPJPE in mm over the skeletons that have a ground-truth stamp, their count); joints

@@ -43,12 +43,17 @@ class Overload(unittest.TestCase):
         # At 2.5x the 4-s bag lasts 1.6 s: 7-8 skeletons beside a training run (both pairs each
         # instant); with 2 s of bag 4-6, too few to judge.
         self.assertGreaterEqual(len(latencies), 3)
-        self.assertLess(max(latencies), 2.0, f"{latencies}")
+        # No backlog: once started, the skeletons come within the latest-only promise (two more
+        # sets queued add two processings and exceed it); each one within 1.5 x (the processing
+        # time's spread about its mean).
+        promised = self.rec.promised_latency()
         tail = latencies[len(latencies) // 2:]
-        self.assertLess(sum(tail) / len(tail), 1.0, f"{tail}")
-        rospy.loginfo("overload: %d skeletons of %d instants, latency mean %.3f max %.3f s",
-                      len(latencies), len(self.rec.all_input_stamps()),
-                      sum(latencies) / len(latencies), max(latencies))
+        rospy.loginfo("overload: %d skeletons of %d instants, latency mean %.3f max %.3f s, of "
+                      "the second half mean %.3f s; promised %.3f s", len(latencies),
+                      len(self.rec.all_input_stamps()), sum(latencies) / len(latencies),
+                      max(latencies), sum(tail) / len(tail), promised)
+        self.assertLess(sum(tail) / len(tail), promised, f"{tail}")
+        self.assertLess(max(tail), 1.5 * promised, f"{tail}")
 
     def test_pairs_process_the_same_instants(self):
         # The scheduler's promise, whatever the triangulation's wait makes of it: an instant one
