@@ -11,8 +11,10 @@ per benchmark).
 
   watch   score --shipped once, then copy each export of --run (its model_latest.pt at a
           multiple of --every steps) to --exports/TAG_STEP.pt, score it, add it to the ledger;
-          an export overwritten before the watch copied it is made again from the run's
-          checkpoint of its step;
+          the run keeps each as exports/step_N.pt, from which a restarted watch takes the
+          ones after its tag's newest ledger row (for runs from before that, an export
+          overwritten before the watch copied it is made again from the run's checkpoint of
+          its step while the run keeps it);
           --test-every N also scores the test split (defaults and the official decoding) at
           multiples of N, for the card; the --rule-extras benchmarks are scored on their
           selection split, --extra-benchmarks (e.g. gestures_h36m) on their test split for the
@@ -357,15 +359,25 @@ def export_path(exports, tag, step):
     return os.path.join(exports, f"{tag}_{step}.pt")
 
 
+def copy_atomic(src, path):
+    shutil.copyfile(src, path + ".tmp")
+    os.replace(path + ".tmp", path)  # a reader never sees half a file
+
+
 def snapshot_export(run, exports, tag, every, seen, step):
-    """Copy the run's model_latest.pt (of `step`, read from its metadata) to exports/TAG_STEP.pt
-    when it is a new export at a multiple of `every` steps (a stop's export in between is left
-    alone) -> (path, step) or None."""
+    """Copy the run's export of `step` (its exports/step_N.pt, or model_latest.pt of that step,
+    read from its metadata, for runs from before those were kept) to exports/TAG_STEP.pt when it
+    is a new export at a multiple of `every` steps (a stop's export in between is left alone)
+    -> (path, step) or None."""
+    from transfusion_pose.checkpoints import step_export_path
     if step is None or step % every or step in seen:
         return None
     seen.add(step)
     path = export_path(exports, tag, step)
-    if not os.path.isfile(path):
+    kept = step_export_path(run, step)
+    if not os.path.isfile(path) and os.path.isfile(kept):
+        copy_atomic(kept, path)
+    elif not os.path.isfile(path):
         shutil.copyfile(os.path.join(run, "model_latest.pt"), path + ".tmp")
         if (read_metadata(path + ".tmp") or {}).get("provenance", {}).get("step") != step:
             os.remove(path + ".tmp")  # replaced while copying: the next poll takes the new one
@@ -388,14 +400,21 @@ def validation_at(run, step):
 
 def recover_missed(run, exports, tag, every, seen, below):
     """The exports after this watch's newest one and under step `below` that it never saw
-    (model_latest.pt overwritten first: by a stop, or while a scoring outlasted --every steps),
-    exported again from the run's checkpoints of those steps while it keeps them (3 of them);
-    a step without its checkpoint is named on stdout. -> [(path, step)]"""
-    from transfusion_pose.checkpoints import checkpoint_path, export_checkpoint
+    (model_latest.pt overwritten first: by a stop, or while a scoring outlasted --every steps):
+    copied from the run's exports/step_N.pt, or, for runs from before those were kept, exported
+    again from its checkpoints of those steps while it keeps them (3 of them); a step without
+    either is named on stdout. -> [(path, step)]"""
+    from transfusion_pose.checkpoints import checkpoint_path, export_checkpoint, step_export_path
     got = []
     for step in range(max(seen) + every, below, every) if seen else ():
         seen.add(step)
         path = export_path(exports, tag, step)
+        kept = step_export_path(run, step)
+        if os.path.isfile(kept):
+            if not os.path.isfile(path):
+                copy_atomic(kept, path)
+            got.append((path, step))
+            continue
         ck = checkpoint_path(os.path.join(run, "checkpoints"), step)
         try:
             if not os.path.isfile(path):
@@ -420,7 +439,12 @@ def new_exports(run, exports, tag, every, seen):
 
 def watch(args, evaluate_fn=evaluate_model, polls=None):
     """Score each new export of --run as it comes; `polls` bounds the loop (tests)."""
-    seen, n = set(), 0
+    # A restarted watch goes on after the newest step of its tag in the ledger (recover_missed
+    # takes the ones in between from the run), instead of from the run's newest export.
+    prefix = f"{args.tag}_"
+    seen = {r["step"] for r in read_ledger(args.exports) if r["label"].startswith(prefix)
+            and r["label"][len(prefix):].isdigit()}
+    n = 0
     if args.shipped and os.path.isfile(args.shipped):  # the rule's reference, once per file
         score_for_rule(args.shipped, "shipped", args, evaluate_fn)
         for benchmark in args.extra_benchmarks:

@@ -23,6 +23,12 @@ def checkpoint_path(ckpt_dir, step):
     return os.path.join(ckpt_dir, f"step_{step:07d}.pt")
 
 
+def step_export_path(run, step):
+    """Where a run keeps its export of `step` (every --export-every steps; model_latest.pt moves on,
+    the checkpoints rotate, this stays for whoever scores the run later)."""
+    return os.path.join(run, "exports", f"step_{step:07d}.pt")
+
+
 def atomic_save(obj, path):
     tmp = path + ".tmp"
     torch.save(obj, tmp)

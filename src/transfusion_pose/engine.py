@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import time
@@ -261,7 +262,8 @@ def benchmark(args, config):
 def fit(args, model, optimizer, scheduler, step, best, ema, loader, val):
     """Train from `step` to args.steps (or a SIGTERM/SIGINT: finish the step, checkpoint, exit):
     logs (train.csv, val.csv, training.png), checkpoints every --ckpt-every steps, best.pt and
-    model_best.pt at the best validation PCK, model_latest.pt every --export-every and at the end."""
+    model_best.pt at the best validation PCK, model_latest.pt every --export-every (kept as
+    exports/step_N.pt) and at the end."""
     config = model.config
     ckpt_dir = os.path.join(args.out, "checkpoints")
     compute = Bf16Compute(model) if args.precision == "bf16" else None
@@ -348,6 +350,10 @@ def fit(args, model, optimizer, scheduler, step, best, ema, loader, val):
             checkpoint()
         if args.export_every > 0 and step % args.export_every == 0:
             export_latest()
+            kept = checkpoints.step_export_path(args.out, step)
+            os.makedirs(os.path.dirname(kept), exist_ok=True)
+            shutil.copyfile(os.path.join(args.out, "model_latest.pt"), kept + ".tmp")
+            os.replace(kept + ".tmp", kept)
     checkpoint()
     bar.close()
     if exported_step != step:  # not already exported by --export-every at the last step

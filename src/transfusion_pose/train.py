@@ -10,7 +10,8 @@ loss (losses.py), Adam with x0.1 step decays at fractions of the step budget (or
 
 Run outputs in --out (runs/<variant>/): checkpoints/step_*.pt (atomic, every --ckpt-every steps
 and on SIGTERM/SIGINT; --resume continues from the latest), best.pt (best validation PCK),
-train.csv, val.csv, training.png, model_latest.pt / model_best.pt (TorchScript exports).
+train.csv, val.csv, training.png, model_latest.pt / model_best.pt (TorchScript exports), and
+exports/step_N.pt (model_latest.pt of every --export-every step, kept for checkpoint selection).
 Launch with MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=4294967295 in the environment (fresh pages
 are slow on the build VM, glibc would otherwise return and re-fault the big activations each step).
 """
@@ -114,7 +115,8 @@ def build_parser():
     p.add_argument("--val-pairs", type=int, default=64)
     p.add_argument("--val-every", type=int, default=500)
     p.add_argument("--ckpt-every", type=int, default=250)
-    p.add_argument("--export-every", type=int, default=1000)
+    p.add_argument("--export-every", type=int, default=1000,
+                   help="model_latest.pt every N steps, each kept as exports/step_N.pt (0: off)")
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--cache-dir", default=None, help="validation-set cache (default: parent of --out)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar (log files only)")

@@ -238,6 +238,35 @@ def test_watch_exports_a_missed_step_again_from_its_checkpoint(tmp_path, capsys)
     assert not torch.allclose(again["model.conv1.weight"], model.state_dict()["conv1.weight"])
 
 
+def test_a_restarted_watch_takes_the_runs_kept_exports_after_its_newest_row(tmp_path, capsys):
+    run, exports = tmp_path / "run", tmp_path / "exports"
+    (run / "exports").mkdir(parents=True)
+    exports.mkdir()
+    calls = []
+
+    def fake_evaluate(model, label, split, decoding, out, args):
+        calls.append(label)
+        return results_for(label, {b: 60.0 for b in cs.KINDS})
+
+    args = cs.build_parser().parse_args(
+        ["--exports", str(exports), "--shipped", str(tmp_path / "none.pt"), "--eval-dir",
+         str(tmp_path / "eval"), "--rule-extras", "none", "watch", "--test-every", "0", "--run",
+         str(run), "--tag", "t", "--poll", "0"])
+    export(run / "exports" / "step_0000500.pt", 500)
+    shutil.copyfile(run / "exports" / "step_0000500.pt", run / "model_latest.pt")
+    cs.watch(args, fake_evaluate, polls=1)
+    assert calls == ["t_500"]
+    # The watch is stopped; the run goes on to step 2000 (no checkpoints of 1000 / 1500 left).
+    for step in (1000, 1500, 2000):
+        export(run / "exports" / f"step_{step:07d}.pt", step, seed=step)
+    shutil.copyfile(run / "exports" / "step_0002000.pt", run / "model_latest.pt")
+    cs.watch(args, fake_evaluate, polls=1)  # a new watch: nothing lost, nothing twice
+    assert calls == ["t_500", "t_1000", "t_1500", "t_2000"]
+    for step in (1000, 1500, 2000):
+        assert read_metadata(str(exports / f"t_{step}.pt"))["provenance"]["step"] == step
+    assert "overwritten" not in capsys.readouterr().out
+
+
 def test_a_partial_archive_is_not_an_export(tmp_path):
     path = tmp_path / "m.pt"
     export(path, 500)

@@ -294,9 +294,13 @@ def test_tiny_training_runs_and_resumes(tmp_path, monkeypatch):
     # a warm restart: --lr replaces the checkpoint's base LR, the decays then scale it
     assert train_mod.main(TINY + ["--out", out, "--steps", "5", "--ckpt-every", "1", "--lr", "3e-4",
                                   "--decay-at", "1.0", "--val-every", "0", "--resume",
-                                  "--cache-dir", str(tmp_path)]) == 0
+                                  "--export-every", "2", "--cache-dir", str(tmp_path)]) == 0
     rows = list(csv.DictReader(open(os.path.join(out, "train.csv"))))
     assert [float(r["lr"]) for r in rows[3:]] == pytest.approx([3e-4, 3e-5])
+    # every --export-every step's export is kept beside model_latest.pt (the stop's is not)
+    assert sorted(os.listdir(os.path.join(out, "exports"))) == ["step_0000004.pt"]
+    assert load_exported(checkpoints.step_export_path(out, 4))[1]["provenance"]["step"] == 4
+    assert load_exported(os.path.join(out, "model_latest.pt"))[1]["provenance"]["step"] == 5
     ck5 = checkpoints.load_checkpoint(checkpoints.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
     assert ck5["scheduler"]["base_lrs"] == pytest.approx([3e-4])
 
