@@ -4,8 +4,9 @@
 // pending instant go out, in stamp order, so the output never goes back in time. The wait is
 // max_wait, grown to 1.5x the 90th percentile of recent arrival spreads (first to last view of an
 // instant; one sent out without a live camera's view counts by its late view) and capped at
-// camera_timeout / 2: one pair worker runs the pairs in turn, so on a slow CPU the second pair's
-// views come a whole inference later.
+// camera_timeout / 2: views come from several hosts, and a pair whose set synchronised late comes
+// a whole inference after the others (one nodelet sends an instant's views together,
+// InstantOutbox).
 // A dead or late camera never stalls the output: after camera_timeout it is not waited for; a
 // view for an instant already sent out is late and counted. A camera's stamp more than
 // backwards_tolerance behind its own newest one restarts (bag loop). A camera stamped more than

@@ -4,7 +4,8 @@
 // the pairs' newest sets, the same instant for every pair under overload (so triangulation keeps
 // all views), round-robin, older sets dropped and counted. When a camera goes silent, its
 // partner runs with a stand-in partner (StandInPairs) so its view is not lost. Publishes
-// Keypoints2D per view with the input header, plus lazily drawn debug and heatmap images. The
+// Keypoints2D per view with the input header, an instant's together (InstantOutbox), plus lazily
+// drawn debug and heatmap images. The
 // crop rule timeouts, ROI scale, subpixel decoding and the flip test are tunable at run time
 // (cfg/PairFusion.cfg).
 #include <cv_bridge/cv_bridge.h>
@@ -29,6 +30,7 @@
 #include "reconfigure.h"
 #include "start_guard.h"
 #include "transfusion_pose/flip_test.h"
+#include "transfusion_pose/instant_outbox.h"
 #include "transfusion_pose/person_localiser.h"
 #include "transfusion_pose/stand_in_pairs.h"
 #include "view_publisher.h"
@@ -47,6 +49,11 @@ class PairFusionNodelet : public nodelet::Nodelet {
     std::unique_ptr<ViewPublisher> out;  // cameras in a pair only
     ros::Subscriber roi_sub;
   };
+  struct HeldView {  // a view's keypoints waiting for the rest of its instant's turns
+    ViewPublisher* out;
+    PairInput* pair;
+    Keypoints2D keypoints;
+  };
 
   void onInit() override;
   void start();
@@ -54,6 +61,7 @@ class PairFusionNodelet : public nodelet::Nodelet {
   std::unique_ptr<PairInput> makePair(int slot, int a, int b, bool stand_in);
   void updateStandIns();
   void workerLoop();
+  void sendHeld(double next_stamp, bool flush);
   void process(PairInput& pair, const PairSet& set);
   // False (and the pair's failure counted and logged) when the view cannot be used.
   bool prepareView(PairInput& pair, int v, const PairSet& set, cv_bridge::CvImageConstPtr& image,
@@ -81,6 +89,7 @@ class PairFusionNodelet : public nodelet::Nodelet {
   std::unique_ptr<CropState> crops_;  // crop policy + fusion options, one lock
   std::unique_ptr<Reconfigure<PairFusionConfig>> reconfigure_;
   std::unique_ptr<PairScheduler<PairSet>> scheduler_;
+  std::unique_ptr<InstantOutbox<HeldView>> outbox_;  // the worker's only
   std::thread worker_;
   StartGuard guard_;
   LogThrottle throttle_;
@@ -194,6 +203,12 @@ void PairFusionNodelet::start() {
       [this](PairFusionConfig& request, const PairFusionConfig& now, auto* refused) {
         crops_->applyLocked(request, now, refused);
       });
+  outbox_ =
+      std::make_unique<InstantOutbox<HeldView>>(params_.scheduler.same_instant, [](HeldView& held) {
+        held.out->send(held.keypoints);
+        held.pair->recordLatency((ros::Time::now().toSec() - held.keypoints.header.stamp.toSec()) *
+                                 1e3);  // in seconds: a bogus stamp's difference would throw
+      });
   worker_ = std::thread(&PairFusionNodelet::workerLoop, this);
 }
 
@@ -245,7 +260,14 @@ void PairFusionNodelet::updateStandIns() {
 void PairFusionNodelet::workerLoop() {
   int slot = 0;
   PairSet set;
-  while (scheduler_->take(&slot, &set)) {
+  double stamp = 0;
+  while (true) {
+    // Nothing to take now: the instant's turns are over, its views go out together.
+    if (!scheduler_->tryTake(&slot, &set, &stamp)) {
+      sendHeld(0, true);
+      if (!scheduler_->take(&slot, &set, &stamp)) break;
+    }
+    sendHeld(stamp, false);  // another instant: the last one's views go out first
     PairInput& pair = *set.pair;
     try {
       process(pair, set);
@@ -254,6 +276,18 @@ void PairFusionNodelet::workerLoop() {
       if (throttle_.due("exception " + pair.name))
         NODELET_ERROR("pair %s: %s", pair.name.c_str(), e.what());
     }
+  }
+  sendHeld(0, true);
+}
+
+void PairFusionNodelet::sendHeld(double next_stamp, bool flush) {
+  try {
+    if (flush)
+      outbox_->flush();
+    else
+      outbox_->begin(next_stamp);
+  } catch (const std::exception& e) {  // a publisher that throws loses its own view only
+    if (throttle_.due("send keypoints")) NODELET_ERROR("sending keypoints: %s", e.what());
   }
 }
 
@@ -305,12 +339,13 @@ void PairFusionNodelet::process(PairInput& pair, const PairSet& set) {
       NODELET_WARN("pair %s: %zu NaN/inf heatmap values from %s (joints there are invalid)",
                    pair.name.c_str(), non_finite, params_.model_path.c_str());
   }
-  for (int v = 0; v < views; ++v) cameras_[pair.cam[v]]->out->publish(*set.image[v], out[v]);
+  for (int v = 0; v < views; ++v) {
+    ViewPublisher* view = cameras_[pair.cam[v]]->out.get();
+    outbox_->hold({view, &pair, view->keypoints(*set.image[v], out[v])});
+  }
   ++pair.processed;
-  // In seconds: a Time difference beyond 2^31 s (a bogus stamp) would throw.
   pair.recordTimes(models_.fusion->lastStageTimes().inference_ms,
-                   (ros::WallTime::now() - start).toSec() * 1e3,
-                   (ros::Time::now().toSec() - set.image[0]->header.stamp.toSec()) * 1e3);
+                   (ros::WallTime::now() - start).toSec() * 1e3);
   for (int v = 0; v < views; ++v)
     cameras_[pair.cam[v]]->out->publishImages(set.image[v]->header, images[v], out[v],
                                               pair.camera[v].name + " crop: " + source[v],
@@ -344,7 +379,8 @@ void PairFusionNodelet::publishNobody(PairInput& pair, const PairSet& set) {
   // crops). The keypoints go out all invalid, so triangulation hears the cameras at this stamp
   // and publishes an instant without joints.
   for (int v = 0; v < (pair.stand_in ? 1 : 2); ++v) {
-    cameras_[pair.cam[v]]->out->publishNobody(*set.image[v]);
+    ViewPublisher* view = cameras_[pair.cam[v]]->out.get();
+    outbox_->hold({view, &pair, view->nobody(*set.image[v])});
     std::lock_guard<std::mutex> stats(pair.stats_mutex);
     pair.crop_source[v] = "nobody (localiser)";
   }

@@ -99,10 +99,13 @@ class PairInput {
     localiser_nobody += nobody ? 1 : 0;
     localiser_ms.add(ms);
   }
-  void recordTimes(double inference, double total, double latency) {
+  void recordTimes(double inference, double total) {
     std::lock_guard<std::mutex> lock(stats_mutex);
     inference_ms.add(inference);
     total_ms.add(total);
+  }
+  void recordLatency(double latency) {  // a view's keypoints sent
+    std::lock_guard<std::mutex> lock(stats_mutex);
     latency_ms.add(latency);
   }
 

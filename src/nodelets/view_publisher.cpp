@@ -17,19 +17,19 @@ ViewPublisher::ViewPublisher(ros::NodeHandle& nh, image_transport::ImageTranspor
       debug_(it.advertise(camera_ + "/debug_image", 1)),
       heatmap_(it.advertise(camera_ + "/heatmap_image", 1)) {}
 
-void ViewPublisher::publish(const sensor_msgs::Image& image, const ViewOutput& out) {
+Keypoints2D ViewPublisher::keypoints(const sensor_msgs::Image& image, const ViewOutput& out) const {
   Keypoints2D msg = toKeypoints(out.joints, out.crop, camera_, static_cast<int>(image.width),
                                 static_cast<int>(image.height));
   msg.header = image.header;
-  keypoints_.publish(msg);
+  return msg;
 }
 
-void ViewPublisher::publishNobody(const sensor_msgs::Image& image) {
+Keypoints2D ViewPublisher::nobody(const sensor_msgs::Image& image) const {
   Keypoints2D msg = toKeypoints(std::vector<Joint2D>(kNumJoints), Crop(), camera_,
                                 static_cast<int>(image.width), static_cast<int>(image.height));
   msg.crop = sensor_msgs::RegionOfInterest();
   msg.header = image.header;
-  keypoints_.publish(msg);
+  return msg;
 }
 
 void ViewPublisher::publishImages(const std_msgs::Header& header, const cv::Mat& image,
