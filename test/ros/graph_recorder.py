@@ -146,15 +146,16 @@ class GraphRecorder:
     def promised_latency(self):
         """The stamp-to-skeleton latency (s) a latest-only graph promises, read from its own
         diagnostics instead of a wall-clock constant (the tests run on machines of any speed): a
-        set waits at most one processing of its pair in the pair's slot, then its own processing,
-        then the triangulation's wait for the other pairs' views. A queue of n sets adds n
-        processings."""
+        set waits at most one instant's turns of the pair worker (every pair's processing) in its
+        pair's slot, then its own instant's turns (the instant's keypoints go out together), then
+        the triangulation's wait for views that did not come. A queue of n sets adds n instants'
+        turns. Pairs on other hosts (their own workers) only make it larger."""
         processing = [float(p["processing ms (mean)"]) for k, p in self.pair_diagnostics().items()
                       if "processing ms (mean)" in p]
         wait = float(self.triangulation_diagnostics().get("wait for views ms", 0.0))
         if not processing:
             raise AssertionError("no pair diagnostics with a processing time")
-        return (2.0 * max(processing) + wait) / 1e3
+        return (2.0 * sum(processing) + wait) / 1e3
 
     def pair_diagnostics(self):
         with self.lock:

@@ -43,9 +43,9 @@ class Overload(unittest.TestCase):
         # At 2.5x the 4-s bag lasts 1.6 s: 7-8 skeletons beside a training run (both pairs each
         # instant); with 2 s of bag 4-6, too few to judge.
         self.assertGreaterEqual(len(latencies), 3)
-        # No backlog: once started, the skeletons come within the latest-only promise (two more
-        # sets queued add two processings and exceed it); each one within 1.5 x (the processing
-        # time's spread about its mean).
+        # No backlog: once started, the skeletons come within the latest-only promise
+        # (graph_recorder; one more set queued per pair adds an instant's turns and exceeds it);
+        # each one within 1.5 x (the processing time's spread about its mean).
         promised = self.rec.promised_latency()
         tail = latencies[len(latencies) // 2:]
         rospy.loginfo("overload: %d skeletons of %d instants, latency mean %.3f max %.3f s, of "
