@@ -5,9 +5,8 @@
 // all views), round-robin, older sets dropped and counted. When a camera goes silent, its
 // partner runs with a stand-in partner (StandInPairs) so its view is not lost. Publishes
 // Keypoints2D per view with the input header, an instant's together (InstantOutbox), plus lazily
-// drawn debug and heatmap images. The
-// crop rule timeouts, ROI scale, subpixel decoding and the flip test are tunable at run time
-// (cfg/PairFusion.cfg).
+// drawn debug and heatmap images. The crop rule timeouts, ROI scale, subpixel decoding and the
+// flip test are tunable at run time (cfg/PairFusion.cfg).
 #include <cv_bridge/cv_bridge.h>
 #include <nodelet/nodelet.h>
 #include <sensor_msgs/RegionOfInterest.h>
