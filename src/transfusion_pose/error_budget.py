@@ -165,6 +165,7 @@ def build_parser():
                    help="a view's 2D joint this many crop px off is a gross error (2 heatmap cells)")
     p.add_argument("--seed", type=int, default=0, help="of the precision rows' noise")
     p.add_argument("--out", default=None, help="write the budget as JSON here")
+    p.add_argument("--plot", default=None, help="and its MPJPE rows as bars per benchmark (PNG)")
     return p
 
 
@@ -181,4 +182,9 @@ def main(argv=None):
     if args.out:
         with open(args.out, "w") as f:
             json.dump(results, f, indent=1)
+    if args.plot:
+        from transfusion_pose.plots import plot_model_comparison
+        plot_model_comparison({b: {row: {"mpjpe_mm": r["mpjpe_mm"][row]}
+                                   for row in ("pipeline",) + ROWS}
+                               for b, r in results.items()}, args.plot, metrics=("mpjpe_mm",))
     return 0

@@ -111,5 +111,7 @@ def test_an_evaluation_folder_is_read_by_its_results(tmp_path, monkeypatch):
     assert list(got) == ["toy"] and len(got["toy"]) == 3
     with pytest.raises(ValueError, match="--label"):
         eb.frames_of_evaluation(str(out), "other")
-    assert eb.main(["--evaluation", str(out), "--out", str(tmp_path / "b.json")]) == 0
+    assert eb.main(["--evaluation", str(out), "--out", str(tmp_path / "b.json"),
+                    "--plot", str(tmp_path / "b.png")]) == 0
     assert json.loads((tmp_path / "b.json").read_text())["toy"]["joints"]["predicted"] == 51
+    assert (tmp_path / "b.png").stat().st_size > 0
