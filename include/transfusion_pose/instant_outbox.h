@@ -1,5 +1,6 @@
 // InstantOutbox: holds a pair worker's outputs of one instant until the worker is done with that
-// instant (it takes a set of another instant, or has nothing to take), then sends them together.
+// instant (it takes a set of another instant, or has nothing to take and no pair is awaited,
+// PairScheduler::awaited), then sends them together.
 // PairScheduler serves every pair that holds an instant before the next one starts, so the
 // triangulation gets all of one nodelet's views of an instant at once: its wait for views then
 // covers other hosts and dead pairs, not the uneven inference times of the pairs in turn (at a

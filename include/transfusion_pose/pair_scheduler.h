@@ -72,6 +72,8 @@ class PairScheduler {
       if (!own.has_newest || stamp > own.newest) own.newest = stamp;
       own.has_newest = true;
       PairState& p = own;
+      p.last_offer = now;
+      p.has_offered = true;
       ++p.counters.offered;
       p.queue.emplace_back(stamp, std::move(set));
       // Out-of-order offers (approximate sync across pairs) are rare: keep the queue sorted.
@@ -90,6 +92,34 @@ class PairScheduler {
       if (pick(pair, set, stamp)) return true;
       cv_.wait(lock);
     }
+  }
+
+  // take() for at most `seconds`: false after that, or when stop() was called.
+  bool takeFor(double seconds, int* pair, Set* set, double* stamp = nullptr) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    const auto deadline = std::chrono::steady_clock::now() +
+                          std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                              std::chrono::duration<double>(std::max(0.0, seconds)));
+    while (true) {
+      if (stopped_) return false;
+      if (pick(pair, set, stamp)) return true;
+      if (cv_.wait_until(lock, deadline) == std::cv_status::timeout)
+        return !stopped_ && pick(pair, set, stamp);
+    }
+  }
+
+  // Whether a pair that has not served the current instant may still offer a set of it: it
+  // offered within the last `live` s but nothing at or after the instant yet (its sets synchronise
+  // later than the others'). A pair that is dead, or already past the instant, is not awaited.
+  bool awaited(double live) const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!has_instant_) return false;
+    const auto now = std::chrono::steady_clock::now();
+    for (const PairState& p : pairs_)
+      if (!p.served && p.has_offered && p.has_newest && p.newest < instant_ &&
+          !same(p.newest, instant_) && now - p.last_offer < std::chrono::duration<double>(live))
+        return true;
+    return false;
   }
 
   // Non-blocking take (tests, polling callers).
@@ -126,6 +156,8 @@ class PairScheduler {
     bool has_last = false, has_newest = false;
     double last = 0;    // stamp last served: older sets are stale
     double newest = 0;  // newest stamp offered
+    bool has_offered = false;
+    std::chrono::steady_clock::time_point last_offer;  // wall time of the newest offer
     Counters counters;
   };
 

@@ -61,6 +61,7 @@ class PairFusionNodelet : public nodelet::Nodelet {
   void updateStandIns();
   void workerLoop();
   void sendHeld(double next_stamp, bool flush);
+  double meanProcessingSeconds();  // of the rig pairs' sets so far
   void process(PairInput& pair, const PairSet& set);
   // False (and the pair's failure counted and logged) when the view cannot be used.
   bool prepareView(PairInput& pair, int v, const PairSet& set, cv_bridge::CvImageConstPtr& image,
@@ -261,8 +262,13 @@ void PairFusionNodelet::workerLoop() {
   PairSet set;
   double stamp = 0;
   while (true) {
-    // Nothing to take now: the instant's turns are over, its views go out together.
-    if (!scheduler_->tryTake(&slot, &set, &stamp)) {
+    // Nothing to take now. A pair whose sets synchronise later than the others' (starved
+    // callbacks at a high input rate) may still bring this instant: the worker is idle anyway, so
+    // the held views wait for it up to one mean processing. Then the instant's turns are over and
+    // its views go out together.
+    if (!scheduler_->tryTake(&slot, &set, &stamp) &&
+        !(outbox_->held() > 0 && scheduler_->awaited(params_.camera_timeout) &&
+          scheduler_->takeFor(meanProcessingSeconds(), &slot, &set, &stamp))) {
       sendHeld(0, true);
       if (!scheduler_->take(&slot, &set, &stamp)) break;
     }
@@ -277,6 +283,18 @@ void PairFusionNodelet::workerLoop() {
     }
   }
   sendHeld(0, true);
+}
+
+double PairFusionNodelet::meanProcessingSeconds() {
+  double sum = 0;
+  int n = 0;
+  for (auto& pair : pairs_) {
+    std::lock_guard<std::mutex> lock(pair->stats_mutex);
+    if (pair->total_ms.count() == 0) continue;
+    sum += pair->total_ms.mean();
+    ++n;
+  }
+  return n > 0 ? sum / n * 1e-3 : 0.0;  // nothing processed yet: no wait
 }
 
 void PairFusionNodelet::sendHeld(double next_stamp, bool flush) {

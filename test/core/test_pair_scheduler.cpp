@@ -165,6 +165,37 @@ TEST(PairScheduler, TakeBlocksUntilAnOfferOrStop) {
   stopper.join();
 }
 
+TEST(PairScheduler, AwaitsAPairWhoseSetsSynchroniseLater) {
+  Scheduler s(2);
+  EXPECT_FALSE(s.awaited(1.0));  // no instant yet
+  offer(s, 0, 100);
+  offer(s, 1, 66);  // pair 1's cameras synchronise later: its newest is still before 100
+  EXPECT_EQ(takeNow(s), std::make_pair(0, 100));
+  EXPECT_EQ(takeNow(s), std::make_pair(-1, -1));  // its 66 is stale now
+  EXPECT_TRUE(s.awaited(1.0));
+  EXPECT_FALSE(s.awaited(0.0));  // not heard from within that long: dead, not awaited
+  int pair = -1, set = -1;
+  std::thread late([&] { offer(s, 1, 100); });
+  EXPECT_TRUE(s.takeFor(5.0, &pair, &set));  // returns with the set, not at the deadline
+  late.join();
+  EXPECT_EQ(std::make_pair(pair, set), std::make_pair(1, 100));
+  EXPECT_FALSE(s.awaited(1.0));  // both served
+}
+
+TEST(PairScheduler, ADeadOrPassedPairIsNotAwaited) {
+  Scheduler s(3);  // pair 2 never offers
+  offer(s, 0, 100);
+  offer(s, 1, 133);  // pair 1 is past 100 (it dropped that set): it will not bring it
+  EXPECT_EQ(takeNow(s), std::make_pair(0, 100));
+  EXPECT_FALSE(s.awaited(1.0));
+  int pair = -1, set = -1;
+  EXPECT_TRUE(s.takeFor(0.01, &pair, &set));  // the next instant, at once
+  EXPECT_EQ(std::make_pair(pair, set), std::make_pair(1, 133));
+  EXPECT_FALSE(s.takeFor(0.01, &pair, &set));  // nothing: false at the deadline
+  s.stop();
+  EXPECT_FALSE(s.takeFor(1.0, &pair, &set));
+}
+
 TEST(PairScheduler, RejectsBadOptions) {
   PairSchedulerOptions options;
   options.history = 0;
