@@ -359,17 +359,12 @@ def export_path(exports, tag, step):
     return os.path.join(exports, f"{tag}_{step}.pt")
 
 
-def copy_atomic(src, path):
-    shutil.copyfile(src, path + ".tmp")
-    os.replace(path + ".tmp", path)  # a reader never sees half a file
-
-
 def snapshot_export(run, exports, tag, every, seen, step):
     """Copy the run's export of `step` (its exports/step_N.pt, or model_latest.pt of that step,
     read from its metadata, for runs from before those were kept) to exports/TAG_STEP.pt when it
     is a new export at a multiple of `every` steps (a stop's export in between is left alone)
     -> (path, step) or None."""
-    from transfusion_pose.checkpoints import step_export_path
+    from transfusion_pose.checkpoints import copy_atomic, step_export_path
     if step is None or step % every or step in seen:
         return None
     seen.add(step)
@@ -404,7 +399,8 @@ def recover_missed(run, exports, tag, every, seen, below):
     copied from the run's exports/step_N.pt, or, for runs from before those were kept, exported
     again from its checkpoints of those steps while it keeps them (3 of them); a step without
     either is named on stdout. -> [(path, step)]"""
-    from transfusion_pose.checkpoints import checkpoint_path, export_checkpoint, step_export_path
+    from transfusion_pose.checkpoints import (checkpoint_path, copy_atomic, export_checkpoint,
+                                              step_export_path)
     got = []
     for step in range(max(seen) + every, below, every) if seen else ():
         seen.add(step)

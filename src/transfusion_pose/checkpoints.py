@@ -9,6 +9,7 @@ files, so its keys are kept as they are.
 import argparse
 import glob
 import os
+import shutil
 import re
 
 import torch
@@ -27,6 +28,11 @@ def step_export_path(run, step):
     """Where a run keeps its export of `step` (every --export-every steps; model_latest.pt moves on,
     the checkpoints rotate, this stays for whoever scores the run later)."""
     return os.path.join(run, "exports", f"step_{step:07d}.pt")
+
+
+def copy_atomic(src, path):
+    shutil.copyfile(src, path + ".tmp")
+    os.replace(path + ".tmp", path)  # a reader never sees half a file
 
 
 def atomic_save(obj, path):

@@ -7,7 +7,6 @@ import dataclasses
 import json
 import math
 import os
-import shutil
 import signal
 import sys
 import time
@@ -352,8 +351,7 @@ def fit(args, model, optimizer, scheduler, step, best, ema, loader, val):
             export_latest()
             kept = checkpoints.step_export_path(args.out, step)
             os.makedirs(os.path.dirname(kept), exist_ok=True)
-            shutil.copyfile(os.path.join(args.out, "model_latest.pt"), kept + ".tmp")
-            os.replace(kept + ".tmp", kept)
+            checkpoints.copy_atomic(os.path.join(args.out, "model_latest.pt"), kept)
     checkpoint()
     bar.close()
     if exported_step != step:  # not already exported by --export-every at the last step

@@ -50,13 +50,11 @@ def triangulate(cameras, uv, weights):
 def _views(frame, gt_frame, rig, image_size):
     """-> (cameras, predicted, true (V x J x 2 image px), confidence (V x J), px per crop px (V))
     of the views both files have."""
+    from transfusion_pose.evaluate import _joints2d
     names = [n for n in frame.get("views", {}) if n in gt_frame.get("views", {})]
     cams = [rig.camera(n).model for n in names]
-
-    def joints(view):
-        return np.array([[np.nan, np.nan] if p is None else p for p in view["joints_2d"]], float)
-    pred = np.array([joints(frame["views"][n]) for n in names]).reshape(len(names), -1, 2)
-    true = np.array([joints(gt_frame["views"][n]) for n in names]).reshape(len(names), -1, 2)
+    pred = np.array([_joints2d(frame["views"][n]) for n in names]).reshape(len(names), -1, 2)
+    true = np.array([_joints2d(gt_frame["views"][n]) for n in names]).reshape(len(names), -1, 2)
     conf = np.array([frame["views"][n].get("confidence") or [1.0] * pred.shape[1]
                      for n in names], float).reshape(len(names), -1)
     # crop = [x, y, width, height] of the square crop in image px
@@ -67,6 +65,7 @@ def _views(frame, gt_frame, rig, image_size):
 def budget(frames, gross_px=8.0, seed=0):
     """frames: [(pose frame, ground-truth frame, rig, model image size)] -> dict with the 2D error
     statistics (crop px) and each row's MPJPE (mm), plus the package's own ("pipeline")."""
+    from transfusion_pose.evaluate import _joints3d
     rng = np.random.default_rng(seed)
     errors, vectors, per_view = [], [], []
     for frame, gt, rig, size in frames:
@@ -75,8 +74,8 @@ def budget(frames, gross_px=8.0, seed=0):
         err = np.linalg.norm(delta, axis=2)
         errors.append(err[np.isfinite(err)])
         vectors.append(delta[np.isfinite(err) & (err <= gross_px)])
-        per_view.append((cams, pred, true, conf, scale, err, np.array(gt["joints_3d"], float),
-                         frame.get("joints_3d")))
+        per_view.append((cams, pred, true, conf, scale, err, _joints3d(gt, "ground truth"),
+                         _joints3d(frame, "poses") if frame.get("joints_3d") else None))
     all_err = np.concatenate(errors) if errors else np.zeros(0)
     fine = all_err[all_err <= gross_px]
     pool = np.concatenate(vectors) if vectors else np.zeros((0, 2))
@@ -85,9 +84,8 @@ def budget(frames, gross_px=8.0, seed=0):
     for cams, pred, true, conf, scale, err, truth, pipeline in per_view:
         for j in range(truth.shape[0]):
             x = truth[j]
-            if pipeline is not None and pipeline[j] is not None and all(
-                    c is not None for c in pipeline[j]):
-                out["pipeline"].append(np.linalg.norm(np.array(pipeline[j]) - x) * 1e3)
+            if pipeline is not None and np.all(np.isfinite(pipeline[j])):
+                out["pipeline"].append(np.linalg.norm(pipeline[j] - x) * 1e3)
             w = np.clip(np.nan_to_num(conf[:, j]), 0, None)
             e = np.nan_to_num(err[:, j], nan=np.inf)
             keep = e <= gross_px
