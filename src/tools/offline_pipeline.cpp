@@ -24,6 +24,7 @@
 
 #include "allocator.h"
 #include "cli.h"
+#include "frame_record.h"
 #include "transfusion_pose/crop_policy.h"
 #include "transfusion_pose/evaluation.h"
 #include "transfusion_pose/joint_filter.h"
@@ -33,59 +34,62 @@
 #include "transfusion_pose/pose_file.h"
 #include "transfusion_pose/rig.h"
 #include "transfusion_pose/skeleton.h"
+#include "triangulation_flags.h"
 
 namespace tp = transfusion_pose;
 
 namespace {
 
-const char* kUsage =
-    "usage: offline_pipeline --rig RIG.yaml --frames DIR --model M.pt --out OUT.json\n"
-    "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
-    "                        [--[no-]subpixel] [--subpixel-blur S] [--[no-]flip-test]\n"
-    "                        [--[no-]left-right-check]\n"
-    "                        [--view-rule weighted|official] [--max-bone-ratio R]\n"
-    "                        [--max-reprojection-error PX] [--min-confidence C] [--limit N]\n"
-    "                        [--precision fp32|bf16|auto] [--localiser L.pt]\n"
-    "                        [--localiser-every N] [--filter | --no-filter]\n"
-    "                        [--filter-<option> V ...] [--rate HZ] [--unfiltered-out RAW.json]\n"
-    "\n"
-    "Runs pair fusion + triangulation on DIR/<camera name>/<frame id>.{png,jpg} for every camera\n"
-    "of the rig and writes OUT.json (world_frame, joint_names, frames[id, joints_3d (m),\n"
-    "confidence, num_views, views{camera: joints_2d, confidence, crop [x,y,w,h]}]).\n"
-    "\n"
-    "  --gt GT.json   ground truth in the same layout; prints one JSON line with MPJPE (mm, world\n"
-    "                 frame, no alignment: overall, per joint, on frames with occluded joints) "
-    "and\n"
-    "                 JDR (2D joints within 0.5 * image_size / 10 original pixels of the truth)\n"
-    "  --crop MODE    gt: box from the ground-truth root (the paper's protocol; needs --gt; "
-    "frames\n"
-    "                 without ground truth are skipped, counted in frames_without_gt);\n"
-    "                 feedback (default): from the previous frame's triangulated root, full frame\n"
-    "                 when there is none; full: always the full-frame square\n"
-    "  --localiser L  person localiser model (models/localiser.pt): with --crop feedback it\n"
-    "                 finds the person when there is no track (first frame, track lost)\n"
-    "  --localiser-every N  also run it every N frames to confirm the track: nobody ends it, a\n"
-    "                 root elsewhere re-seeds it (default 5; 0: never; 1 for independent\n"
-    "                 frames, where the person moves anywhere between frames)\n"
-    "  --threads N    torch intra-op threads (default 2)\n"
-    "  --precision P  network precision: fp32 (default, the exact path), bf16 (AMX/AVX512-BF16;\n"
-    "                 emulated and slow elsewhere), auto (bf16 where the CPU has it)\n"
-    "  --no-subpixel  the official decoding: each joint at its heatmap cell; by default\n"
-    "                 (--subpixel) the peak is refined between cells (a Gaussian fit)\n"
-    "  --subpixel-blur S  the fit reads the map smoothed by a Gaussian of sigma S heatmap cells\n"
-    "                 around the peak (default: PairFusionOptions, as the pair fusion nodelet's\n"
-    "                 ~subpixel_blur; 0: the raw map)\n"
-    "  --flip-test    also run every pair mirrored left-right and average the heatmaps (twice\n"
-    "                 the network time; pair-frame models only); off by default\n"
-    "  --view-rule R  triangulation view rule (default weighted)\n"
-    "  --no-left-right-check  triangulate each view's left/right labels as the network gave\n"
-    "                 them; by default they are checked against the other views first\n"
-    "  --max-bone-ratio R  a joint further than R x its limb's nominal length from its parent\n"
-    "                 is solved again from the views that fit (default 1.5; 0: off, the\n"
-    "                 official protocol)\n"
-    "  --max-reprojection-error PX, --min-confidence C  the triangulation's outlier-view\n"
-    "                 rejection and weighted-rule threshold (defaults: TriangulationOptions, as\n"
-    "                 the triangulation nodelet's ~max_reprojection_error, ~min_confidence)\n"
+const std::string kUsage =
+    std::string(
+        "usage: offline_pipeline --rig RIG.yaml --frames DIR --model M.pt --out OUT.json\n"
+        "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
+        "                        [--[no-]subpixel] [--subpixel-blur S] [--[no-]flip-test]\n"
+        "                        [--[no-]left-right-check]\n"
+        "                        [--view-rule weighted|official] [--max-bone-ratio R]\n"
+        "                        [--max-reprojection-error PX] [--min-confidence C] [--limit N]\n"
+        "                        [--precision fp32|bf16|auto] [--localiser L.pt]\n"
+        "                        [--localiser-every N] [--filter | --no-filter]\n"
+        "                        [--filter-<option> V ...] [--rate HZ] [--unfiltered-out "
+        "RAW.json]\n"
+        "\n"
+        "Runs pair fusion + triangulation on DIR/<camera name>/<frame id>.{png,jpg} for every "
+        "camera\n"
+        "of the rig and writes OUT.json (world_frame, joint_names, frames[id, joints_3d (m),\n"
+        "confidence, num_views, views{camera: joints_2d, confidence, crop [x,y,w,h]}]).\n"
+        "\n"
+        "  --gt GT.json   ground truth in the same layout; prints one JSON line with MPJPE (mm, "
+        "world\n"
+        "                 frame, no alignment: overall, per joint, on frames with occluded joints) "
+        "and\n"
+        "                 JDR (2D joints within 0.5 * image_size / 10 original pixels of the "
+        "truth)\n"
+        "  --crop MODE    gt: box from the ground-truth root (the paper's protocol; needs --gt; "
+        "frames\n"
+        "                 without ground truth are skipped, counted in frames_without_gt);\n"
+        "                 feedback (default): from the previous frame's triangulated root, full "
+        "frame\n"
+        "                 when there is none; full: always the full-frame square\n"
+        "  --localiser L  person localiser model (models/localiser.pt): with --crop feedback it\n"
+        "                 finds the person when there is no track (first frame, track lost)\n"
+        "  --localiser-every N  also run it every N frames to confirm the track: nobody ends it, "
+        "a\n"
+        "                 root elsewhere re-seeds it (default 5; 0: never; 1 for independent\n"
+        "                 frames, where the person moves anywhere between frames)\n"
+        "  --threads N    torch intra-op threads (default 2)\n"
+        "  --precision P  network precision: fp32 (default, the exact path), bf16 "
+        "(AMX/AVX512-BF16;\n"
+        "                 emulated and slow elsewhere), auto (bf16 where the CPU has it)\n"
+        "  --no-subpixel  the official decoding: each joint at its heatmap cell; by default\n"
+        "                 (--subpixel) the peak is refined between cells (a Gaussian fit)\n"
+        "  --subpixel-blur S  the fit reads the map smoothed by a Gaussian of sigma S heatmap "
+        "cells\n"
+        "                 around the peak (default: PairFusionOptions, as the pair fusion "
+        "nodelet's\n"
+        "                 ~subpixel_blur; 0: the raw map)\n"
+        "  --flip-test    also run every pair mirrored left-right and average the heatmaps (twice\n"
+        "                 the network time; pair-frame models only); off by default\n") +
+    tp::kTriangulationFlagsUsage +
     "  --limit N      process at most N frames\n"
     "  --filter       temporal filter of the skeletons (core JointFilter, as the triangulation\n"
     "                 nodelet's ~filter): for sequences only, so off by default here (datasets\n"
@@ -98,10 +102,10 @@ const char* kUsage =
     "                 of the sorted ids is at k / HZ s\n"
     "  --unfiltered-out RAW.json  also write the unfiltered skeletons of the same run\n";
 
-const tp::Cli kCli{"offline_pipeline", kUsage};
+const tp::Cli kCli{"offline_pipeline", kUsage.c_str()};
 
 struct Args {
-  std::string rig, frames, model, out, gt, crop = "feedback", view_rule = "weighted";
+  std::string rig, frames, model, out, gt, crop = "feedback";
   std::string precision = tp::precisionName(tp::Network::Options().precision);
   std::string localiser;
   int localiser_every = 5;  // frames: the nodelet's 0.5 s confirm_period at 10 Hz
@@ -110,10 +114,7 @@ struct Args {
   bool subpixel = tp::PairFusionOptions().subpixel;
   double subpixel_blur = tp::PairFusionOptions().subpixel_blur;
   bool flip_test = tp::PairFusionOptions().flip_test;
-  bool left_right_check = tp::TriangulationOptions().left_right_check;
-  double max_bone_ratio = tp::TriangulationOptions().max_bone_ratio;
-  double max_reprojection_error = tp::TriangulationOptions().max_reprojection_error;
-  double min_confidence = tp::TriangulationOptions().min_confidence;
+  tp::TriangulationOptions triangulation;
   tp::JointFilterOptions filter;
   double rate = 10.0;
   std::string unfiltered_out;
@@ -150,10 +151,7 @@ Args parseArgs(int argc, char** argv) {
       args.flip_test = flag == "--flip-test";
       continue;
     }
-    if (flag == "--left-right-check" || flag == "--no-left-right-check") {
-      args.left_right_check = flag == "--left-right-check";
-      continue;
-    }
+    if (tp::triangulationSwitch(flag, args.triangulation)) continue;
     if (flag == "--filter" || flag == "--no-filter") {
       args.filter.enabled = flag == "--filter";
       continue;
@@ -172,16 +170,10 @@ Args parseArgs(int argc, char** argv) {
       args.gt = value;
     else if (flag == "--crop")
       args.crop = value;
-    else if (flag == "--view-rule")
-      args.view_rule = value;
     else if (flag == "--subpixel-blur")
       args.subpixel_blur = kCli.parseDouble(flag, value);
-    else if (flag == "--max-bone-ratio")
-      args.max_bone_ratio = kCli.parseDouble(flag, value);
-    else if (flag == "--max-reprojection-error")
-      args.max_reprojection_error = kCli.parseDouble(flag, value);
-    else if (flag == "--min-confidence")
-      args.min_confidence = kCli.parseDouble(flag, value);
+    else if (tp::triangulationFlag(kCli, flag, value, args.triangulation))
+      continue;
     else if (flag == "--threads")
       args.threads = kCli.parseInt(flag, value);
     else if (flag == "--limit")
@@ -206,14 +198,7 @@ Args parseArgs(int argc, char** argv) {
   if (args.crop != "gt" && args.crop != "feedback" && args.crop != "full")
     kCli.usageError("--crop: expected gt, feedback or full, got '" + args.crop + "'");
   if (args.crop == "gt" && args.gt.empty()) kCli.usageError("--crop gt needs --gt");
-  if (args.view_rule != "weighted" && args.view_rule != "official")
-    kCli.usageError("--view-rule: expected weighted or official, got '" + args.view_rule + "'");
   if (args.threads < 1) kCli.usageError("--threads: must be >= 1");
-  if (!std::isfinite(args.max_bone_ratio))
-    kCli.usageError("--max-bone-ratio: must be finite (0 or less: off)");
-  if (std::isnan(args.max_reprojection_error))
-    kCli.usageError("--max-reprojection-error: must be a number (0 or less: off)");
-  if (!std::isfinite(args.min_confidence)) kCli.usageError("--min-confidence: must be finite");
   if (args.localiser_every < 0) kCli.usageError("--localiser-every: must be >= 0");
   if (!args.localiser.empty() && args.crop != "feedback")
     kCli.usageError("--localiser: only with --crop feedback");
@@ -266,22 +251,6 @@ bool frameIdLess(const std::string& a, const std::string& b) {
   return a < b;
 }
 
-tp::FrameRecord skeletonRecord(const std::string& id, const tp::FilteredSkeleton& filtered) {
-  tp::FrameRecord record;
-  record.id = id;
-  for (size_t j = 0; j < filtered.skeleton.joints.size(); ++j) {
-    const tp::TriangulatedJoint& joint = filtered.skeleton.joints[j];
-    record.joints_3d.push_back(joint.valid ? joint.position
-                                           : Eigen::Vector3d::Constant(std::nan("")));
-    record.confidence.push_back(joint.valid ? joint.confidence : 0.f);
-    record.num_views.push_back(joint.valid ? joint.num_views : 0);
-    record.reprojection_error.push_back(joint.valid ? static_cast<float>(joint.reprojection_error)
-                                                    : 0.f);
-    record.status.push_back(static_cast<int>(filtered.status[j]));
-  }
-  return record;
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -323,13 +292,7 @@ int main(int argc, char** argv) {
     options.fusion.subpixel = args.subpixel;
     options.fusion.subpixel_blur = args.subpixel_blur;
     options.fusion.flip_test = args.flip_test;
-    options.triangulation.left_right_check = args.left_right_check;
-    options.triangulation.max_bone_ratio = args.max_bone_ratio;
-    options.triangulation.max_reprojection_error = args.max_reprojection_error;
-    options.triangulation.min_confidence = args.min_confidence;
-    options.triangulation.rule = args.view_rule == "official"
-                                     ? tp::TriangulationOptions::ViewRule::kOfficial
-                                     : tp::TriangulationOptions::ViewRule::kWeighted;
+    options.triangulation = args.triangulation;
     if (rig.pairs.empty()) throw std::runtime_error(args.rig + ": the rig defines no pairs");
     {  // --out is checked before the first frame, not after the last
       const std::string dir = args.out.find('/') == std::string::npos
@@ -450,21 +413,14 @@ int main(int argc, char** argv) {
       if (filtered.skeleton.valid && result.skeleton.valid)
         policy.setRoot(filtered.skeleton.root, static_cast<double>(f));
 
-      tp::FrameRecord record = skeletonRecord(id, filtered);
+      tp::FrameRecord record = tp::skeletonRecord(id, filtered);
       for (size_t c = 0; c < rig.cameras.size(); ++c) {
         const tp::ViewOutput& view = result.views[c];
         if (view.joints.empty()) continue;
-        tp::ViewRecord v;
-        for (const auto& joint : view.joints) {
-          v.joints_2d.emplace_back(joint.x, joint.y);
-          v.confidence.push_back(joint.valid ? joint.confidence : 0.f);
-        }
-        v.has_crop = true;
-        v.crop = view.crop.box();
-        record.views[rig.cameras[c].name] = std::move(v);
+        record.views[rig.cameras[c].name] = tp::viewRecord(view.joints, view.crop.box());
       }
       if (!args.unfiltered_out.empty()) {
-        tp::FrameRecord raw = skeletonRecord(id, pass_through.update(t, result.skeleton));
+        tp::FrameRecord raw = tp::skeletonRecord(id, pass_through.update(t, result.skeleton));
         raw.views = record.views;
         unfiltered.frames.push_back(std::move(raw));
       }

@@ -98,8 +98,10 @@ VARIANT_KEYS = ("fusion", "gpe")
 
 def init_state(path, config):
     """Weights to start a run from: an exported TorchScript model (models/transfusion_pose.pt)
-    or a training checkpoint / best.pt. The architecture must match; dropout and the variant
-    may differ (carry_over then fits the weights to the run's model)."""
+    or a training checkpoint / best.pt. The architecture must match; dropout, the variant
+    (carry_over then fits the weights to the run's model) and the crop size may differ: no
+    learnt weight depends on the size (the frozen sine position encoding is made for the new
+    token grid), so a run at a larger input starts from a model trained at a smaller one."""
     if not os.path.isfile(path):
         raise ValueError(f"init-from: {path} does not exist")
     import zipfile
@@ -112,12 +114,19 @@ def init_state(path, config):
         from transfusion_pose.export import load_eager_from_export
         eager = load_eager_from_export(path)
         state, saved = eager.state_dict(), eager.config.to_dict()
-    ignore = ("dropout", "attention") + VARIANT_KEYS
+    ignore = ("dropout", "attention", "image_size") + VARIANT_KEYS
     mine = {k: v for k, v in config.to_dict().items() if k not in ignore}
     theirs = {k: v for k, v in saved.items() if k not in ignore}
     if theirs and theirs != mine:
         diff = {k: (theirs.get(k), mine.get(k)) for k in mine if theirs.get(k) != mine.get(k)}
         raise ValueError(f"init-from: {path} has another architecture (saved, this run): {diff}")
+    if saved.get("image_size", config.image_size) != config.image_size:
+        from transfusion_pose.model import sine_position_embedding
+        # the frozen position encoding is the sine of the token grid: the new grid's
+        state = {**state, "pos_embedding": sine_position_embedding(config.tokens_per_side,
+                                                                   config.d_model)}
+        print(f"init-from: {path} was trained on {saved['image_size']}-px crops, this run "
+              f"takes {config.image_size} px", flush=True)
     return state
 
 

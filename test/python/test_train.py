@@ -527,6 +527,13 @@ def test_init_from_an_export_and_a_checkpoint(tmp_path):
                                                      layers=1, ffn=64))
     with pytest.raises(ValueError, match="does not exist"):
         checkpoints.init_state(str(tmp_path / "nope.pt"), cfg)
+    # a larger crop: the same weights, and the model runs at the new size
+    bigger = TransFusionConfig(**{**cfg.to_dict(), "image_size": 2 * cfg.image_size})
+    state = checkpoints.init_state(path, bigger)
+    assert all(torch.equal(state[k], v) for k, v in model.state_dict().items()
+               if k != "pos_embedding")
+    TransFusion(bigger).load_state_dict(state)
+    assert state["pos_embedding"].shape[0] == 4 * model.pos_embedding.shape[0]
 
 
 def test_init_from_another_variant(tmp_path):
