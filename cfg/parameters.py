@@ -97,7 +97,7 @@ NODELETS = {
         _p("min_views", _TRIANG, "TriangulationOptions"),
         _p("view_rule", _TRIANG, "TriangulationOptions", "rule", tunable=True),
         _p("min_confidence", _TRIANG, "TriangulationOptions", tunable=True),
-        _p("max_reprojection_error", _TRIANG, "TriangulationOptions", tunable=True),
+        _p("max_reprojection_fraction", _TRIANG, "TriangulationOptions", tunable=True),
         _p("left_right_check", _TRIANG, "TriangulationOptions", tunable=True),
         _p("max_bone_ratio", _TRIANG, "TriangulationOptions", tunable=True),
         _p("intrinsics", _TRI, "TriangulationParameters"),

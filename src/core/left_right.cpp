@@ -1,6 +1,6 @@
 #include "transfusion_pose/left_right.h"
 
-#include <Eigen/Eigenvalues>
+#include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -11,42 +11,38 @@
 namespace transfusion_pose {
 namespace {
 
-constexpr double kDefaultTruncation = 20.0;  // px, when max_reprojection_error is off
-constexpr double kExchangeCost = 0.5;        // of the truncation, per exchanged label
+constexpr double kExchangeCost = 0.5;  // of the truncation, per exchanged label
 
 struct Candidate {
   int view;
   const CameraModel* camera;
-  Eigen::Vector2d pixel[2];   // distorted: [0] the left label, [1] the right label
-  Eigen::Matrix4d normal[2];  // the label's two weighted DLT rows r as the sum of r^T r
+  Eigen::Vector2d pixel[2];  // distorted: [0] the left label, [1] the right label
+  // The label's ray in the weighted midpoint's normal equations (triangulateMidpoint):
+  // A = w (I - d d^T), b = A c.
+  Eigen::Matrix3d A[2];
+  Eigen::Vector3d b[2];
   double weight;
+  double side;  // crop side (px): errors count in fractions of it
 };
 
-// The DLT rows of one undistorted pixel (pixel units and confidence weights, as triangulateDlt
-// builds them) as their 4x4 normal-equation contribution.
-Eigen::Matrix4d normalRows(const Eigen::Matrix<double, 3, 4>& P, const Eigen::Vector2d& u,
-                           double weight) {
-  Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
-  for (int k = 0; k < 2; ++k) {
-    const Eigen::RowVector4d r = weight * (u(k) * P.row(2) - P.row(k));
-    m += r.transpose() * r;
-  }
-  return m;
-}
-
-// Sum over the candidates of weight x truncated reprojection error of one side, with the labels
-// of the views in `exchanged` swapped; the point from the smallest eigenvector of the summed
-// normal matrix (the DLT solution, cheaper than an SVD per combination).
+// Sum over the candidates of weight x truncated relative reprojection error (fractions of the
+// view's crop side) of one side, with the labels of the views in `exchanged` swapped; the point is
+// the weighted ray midpoint of the chosen labels (the views' normal equations summed: one 3x3
+// solve per combination).
 double sideCost(const std::vector<Candidate>& c, uint64_t exchanged, int side, double truncation) {
-  Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
-  for (size_t i = 0; i < c.size(); ++i) m += c[i].normal[(exchanged >> i & 1u) ? 1 - side : side];
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> solver(m);
-  const Eigen::Vector4d h = solver.eigenvectors().col(0);
-  const Eigen::Vector3d X = h.head<3>() / h(3);
+  Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  for (size_t i = 0; i < c.size(); ++i) {
+    const int label = (exchanged >> i & 1u) ? 1 - side : side;
+    A += c[i].A[label];
+    b += c[i].b[label];
+  }
+  const Eigen::Vector3d X = A.ldlt().solve(b);
   double cost = 0.0;
   for (size_t i = 0; i < c.size(); ++i) {
     const Eigen::Vector2d& seen = c[i].pixel[(exchanged >> i & 1u) ? 1 - side : side];
-    const double e = X.allFinite() ? (c[i].camera->project(X) - seen).norm() : truncation;
+    const double e =
+        X.allFinite() ? (c[i].camera->project(X) - seen).norm() / c[i].side : truncation;
     cost += c[i].weight * (std::isfinite(e) ? std::min(e, truncation) : truncation);
   }
   return cost;
@@ -120,8 +116,9 @@ const std::vector<std::pair<int, int>>& leftRightPairs() {
 }
 
 int assignLeftRight(std::vector<View2D>& views, const TriangulationOptions& options) {
-  const double truncation =
-      options.max_reprojection_error > 0 ? options.max_reprojection_error : kDefaultTruncation;
+  const double truncation = options.max_reprojection_fraction > 0
+                                ? options.max_reprojection_fraction
+                                : kFallbackReprojectionFraction;
   const bool weighted = options.rule == TriangulationOptions::ViewRule::kWeighted;
   int exchanges = 0;
   std::vector<Candidate> candidates;
@@ -132,15 +129,22 @@ int assignLeftRight(std::vector<View2D>& views, const TriangulationOptions& opti
       if (!view.camera || static_cast<int>(view.joints.size()) != kNumJoints) continue;
       const Joint2D &l = view.joints[left], &r = view.joints[right];
       if (!jointQualifies(l, options) || !jointQualifies(r, options)) continue;
-      Candidate c{v, view.camera, {}, {}, weighted ? 0.5 * (l.confidence + r.confidence) : 1.0};
+      Candidate c{v,
+                  view.camera,
+                  {},
+                  {},
+                  {},
+                  weighted ? 0.5 * (l.confidence + r.confidence) : 1.0,
+                  cropSide(view)};
+      if (!(c.side > 0)) continue;  // no scale to judge its errors by
       c.pixel[0] = Eigen::Vector2d(l.x, l.y);
       c.pixel[1] = Eigen::Vector2d(r.x, r.y);
-      const Eigen::Matrix<double, 3, 4> P = view.camera->projectionMatrix();
       bool finite = true;
       for (int s = 0; s < 2; ++s) {
-        const Eigen::Vector2d u = view.camera->undistortPixel(c.pixel[s]);
-        finite = finite && u.allFinite();
-        c.normal[s] = normalRows(P, u, c.weight);
+        const Eigen::Vector3d d = view.camera->pixelToRay(c.pixel[s]);
+        finite = finite && d.allFinite() && d.norm() > 0;
+        c.A[s] = c.weight * (Eigen::Matrix3d::Identity() - d * d.transpose());
+        c.b[s] = c.A[s] * view.camera->centre();
       }
       if (finite) candidates.push_back(c);
     }

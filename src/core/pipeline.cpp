@@ -176,7 +176,8 @@ FrameOutput Pipeline::process(const std::vector<ViewInput>& views) {
   t = Clock::now();
   std::vector<View2D> observed;
   for (size_t i = 0; i < views.size(); ++i)
-    if (done[i]) observed.push_back(View2D{views[i].camera, out.views[i].joints});
+    if (done[i])
+      observed.push_back(View2D{views[i].camera, out.views[i].joints, out.views[i].crop.side()});
   out.skeleton = triangulateViews(observed, options_.triangulation);
   out.triangulation_ms = msSince(t);
   return out;

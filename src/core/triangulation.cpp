@@ -1,5 +1,7 @@
 #include "transfusion_pose/triangulation.h"
 
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <Eigen/SVD>
 #include <cmath>
 #include <limits>
@@ -15,8 +17,6 @@ namespace {
 constexpr double kInfinity = std::numeric_limits<double>::infinity();
 // The official loop gives up once the threshold falls below this (triangulate.py).
 constexpr double kOfficialFloor = -1.0;
-// Inlier radius of the bone-length re-selection when max_reprojection_error is off (px).
-constexpr double kDefaultInlierError = 20.0;
 
 void validateOptions(const TriangulationOptions& o) {
   if (!std::isfinite(o.official_threshold))
@@ -25,8 +25,8 @@ void validateOptions(const TriangulationOptions& o) {
     throw std::invalid_argument("TriangulationOptions: official_step must be positive");
   if (!std::isfinite(o.min_confidence))
     throw std::invalid_argument("TriangulationOptions: min_confidence must be finite");
-  if (std::isnan(o.max_reprojection_error))
-    throw std::invalid_argument("TriangulationOptions: max_reprojection_error must not be NaN");
+  if (std::isnan(o.max_reprojection_fraction))
+    throw std::invalid_argument("TriangulationOptions: max_reprojection_fraction must not be NaN");
   if (o.min_views < 2)
     throw std::invalid_argument("TriangulationOptions: min_views must be at least 2, got " +
                                 std::to_string(o.min_views));
@@ -57,6 +57,11 @@ std::vector<int> officialViews(const std::vector<Joint2D>& obs, const Triangulat
 }
 
 }  // namespace
+
+double cropSide(const View2D& view) {
+  if (view.crop_side > 0 && std::isfinite(view.crop_side)) return view.crop_side;
+  return view.camera != nullptr ? static_cast<double>(view.camera->width()) : 0.0;
+}
 
 bool jointQualifies(const Joint2D& joint, const TriangulationOptions& options) {
   if (!usable(joint) || !(joint.confidence > 0)) return false;
@@ -103,23 +108,70 @@ Eigen::Vector3d triangulateDlt(const std::vector<Eigen::Matrix<double, 3, 4>>& p
   return X.head<3>() / X(3);  // non-finite for a point at infinity; callers check
 }
 
+Eigen::Vector3d triangulateMidpoint(const std::vector<Eigen::Vector3d>& centres,
+                                    const std::vector<Eigen::Vector3d>& directions,
+                                    const std::vector<double>& weights) {
+  const size_t n = centres.size();
+  if (directions.size() != n || (!weights.empty() && weights.size() != n))
+    throw std::invalid_argument("triangulateMidpoint: " + std::to_string(n) + " centres but " +
+                                std::to_string(directions.size()) + " directions and " +
+                                std::to_string(weights.size()) + " weights");
+  Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  int effective = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const double w = weights.empty() ? 1.0 : weights[i];
+    if (!(std::isfinite(w) && w >= 0))
+      throw std::invalid_argument("triangulateMidpoint: weight " + std::to_string(i) +
+                                  " must be finite and non-negative");
+    if (!centres[i].allFinite() || !directions[i].allFinite() || !(directions[i].norm() > 0))
+      throw std::invalid_argument("triangulateMidpoint: ray " + std::to_string(i) +
+                                  " is not finite");
+    if (w == 0) continue;
+    const Eigen::Vector3d d = directions[i].normalized();
+    const Eigen::Matrix3d off_ray = w * (Eigen::Matrix3d::Identity() - d * d.transpose());
+    A += off_ray;
+    b += off_ray * centres[i];
+    ++effective;
+  }
+  if (effective < 2)
+    throw std::invalid_argument(
+        "triangulateMidpoint: needs at least 2 rays with positive weight, got " +
+        std::to_string(effective));
+  // Parallel rays leave A singular along them: no point.
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen(A);
+  if (!(eigen.eigenvalues()(0) > 1e-12 * eigen.eigenvalues()(2)))
+    return Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  return A.ldlt().solve(b);
+}
+
 namespace {
 
 // One joint's observations: the (weighted) DLT over a subset of the views and its per-view
-// distorted-pixel reprojection errors.
+// distorted-pixel reprojection errors, also relative to each view's crop side.
 class JointViews {
  public:
   JointViews(const std::vector<const CameraModel*>& cameras,
-             const std::vector<Joint2D>& observations, const TriangulationOptions& options)
+             const std::vector<Joint2D>& observations, const TriangulationOptions& options,
+             const std::vector<double>& crop_sides)
       : cameras_(cameras), observations_(observations), options_(options) {
     validateOptions(options);
     if (cameras.size() != observations.size())
       throw std::invalid_argument("triangulateJoint: " + std::to_string(cameras.size()) +
                                   " cameras but " + std::to_string(observations.size()) +
                                   " observations");
-    for (size_t i = 0; i < cameras.size(); ++i)
+    if (!crop_sides.empty() && crop_sides.size() != cameras.size())
+      throw std::invalid_argument("triangulateJoint: " + std::to_string(cameras.size()) +
+                                  " cameras but " + std::to_string(crop_sides.size()) +
+                                  " crop sides");
+    for (size_t i = 0; i < cameras.size(); ++i) {
       if (!cameras[i])
         throw std::invalid_argument("triangulateJoint: camera " + std::to_string(i) + " is null");
+      sides_.push_back(cropSide(View2D{cameras[i], {}, crop_sides.empty() ? 0.0 : crop_sides[i]}));
+      if (!(sides_.back() > 0))
+        throw std::invalid_argument("triangulateJoint: camera " + std::to_string(i) + " ('" +
+                                    cameras[i]->name() + "') has no crop side and no image width");
+    }
   }
 
   // The views the rule lets vote.
@@ -133,17 +185,26 @@ class JointViews {
   }
 
   Eigen::Vector3d solve(const std::vector<int>& views) const {
-    const bool weighted = options_.rule == TriangulationOptions::ViewRule::kWeighted;
-    std::vector<Eigen::Matrix<double, 3, 4>> P;
+    if (options_.rule == TriangulationOptions::ViewRule::kWeighted) {
+      std::vector<Eigen::Vector3d> centres, directions;
+      std::vector<double> weights;
+      for (int v : views) {
+        const Joint2D& o = observations_[v];
+        centres.push_back(cameras_[v]->centre());
+        directions.push_back(cameras_[v]->pixelToRay(Eigen::Vector2d(o.x, o.y)));
+        // confidence squared, as the DLT's rows weighted by confidence weigh its squares
+        weights.push_back(static_cast<double>(o.confidence) * o.confidence);
+      }
+      return triangulateMidpoint(centres, directions, weights);
+    }
+    std::vector<Eigen::Matrix<double, 3, 4>> P;  // the official rule: DLT, equal weights
     std::vector<Eigen::Vector2d> pixels;
-    std::vector<double> weights;
     for (int v : views) {
       const Joint2D& o = observations_[v];
       P.push_back(cameras_[v]->projectionMatrix());
       pixels.push_back(cameras_[v]->undistortPixel(Eigen::Vector2d(o.x, o.y)));
-      weights.push_back(weighted ? static_cast<double>(o.confidence) : 1.0);
     }
-    return triangulateDlt(P, pixels, weights);
+    return triangulateDlt(P, pixels, {});
   }
 
   // Infinite behind the camera (project gives NaN there).
@@ -158,6 +219,9 @@ class JointViews {
     for (int v : views) e.push_back(error(X, v));
     return e;
   }
+
+  // The error in fractions of view v's crop side.
+  double relative(double error, int v) const { return error / sides_[v]; }
 
   TriangulatedJoint result(const Eigen::Vector3d& X, const std::vector<int>& used,
                            const std::vector<double>& err) const {
@@ -181,14 +245,16 @@ class JointViews {
   const std::vector<const CameraModel*>& cameras_;
   const std::vector<Joint2D>& observations_;
   const TriangulationOptions& options_;
+  std::vector<double> sides_;  // px, per camera
 };
 
 }  // namespace
 
 TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& cameras,
                                    const std::vector<Joint2D>& observations,
-                                   const TriangulationOptions& options) {
-  const JointViews joint(cameras, observations, options);
+                                   const TriangulationOptions& options,
+                                   const std::vector<double>& crop_sides) {
+  const JointViews joint(cameras, observations, options, crop_sides);
   std::vector<int> used = joint.candidates();
   if (static_cast<int>(used.size()) < options.min_views) {
     TriangulatedJoint result;
@@ -198,12 +264,12 @@ TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& camera
   }
   Eigen::Vector3d X = joint.solve(used);
   std::vector<double> err = joint.errors(X, used);
-  if (options.max_reprojection_error > 0) {
+  if (options.max_reprojection_fraction > 0) {
     while (static_cast<int>(used.size()) > options.min_views) {
       size_t worst = 0;
       for (size_t i = 1; i < err.size(); ++i)
-        if (err[i] > err[worst]) worst = i;
-      if (!(err[worst] > options.max_reprojection_error)) break;
+        if (joint.relative(err[i], used[i]) > joint.relative(err[worst], used[worst])) worst = i;
+      if (!(joint.relative(err[worst], used[worst]) > options.max_reprojection_fraction)) break;
       used.erase(used.begin() + static_cast<std::ptrdiff_t>(worst));
       X = joint.solve(used);
       err = joint.errors(X, used);
@@ -215,11 +281,12 @@ TriangulatedJoint triangulateJoint(const std::vector<const CameraModel*>& camera
 bool triangulateJointNear(const std::vector<const CameraModel*>& cameras,
                           const std::vector<Joint2D>& observations,
                           const TriangulationOptions& options, const Eigen::Vector3d& parent,
-                          double max_length, TriangulatedJoint& out) {
-  const JointViews joint(cameras, observations, options);
+                          double max_length, TriangulatedJoint& out,
+                          const std::vector<double>& crop_sides) {
+  const JointViews joint(cameras, observations, options, crop_sides);
   const std::vector<int> candidates = joint.candidates();
-  const double inlier =
-      options.max_reprojection_error > 0 ? options.max_reprojection_error : kDefaultInlierError;
+  const double inlier = options.max_reprojection_fraction > 0 ? options.max_reprojection_fraction
+                                                              : kFallbackReprojectionFraction;
   const auto plausible = [&](const TriangulatedJoint& r) {
     return r.valid && (r.position - parent).norm() <= max_length;
   };
@@ -238,7 +305,8 @@ bool triangulateJointNear(const std::vector<const CameraModel*>& cameras,
       if (!plausible(r)) continue;
       std::vector<int> grown;
       for (int v : candidates)
-        if (v == seed[0] || v == seed[1] || joint.error(X, v) <= inlier) grown.push_back(v);
+        if (v == seed[0] || v == seed[1] || joint.relative(joint.error(X, v), v) <= inlier)
+          grown.push_back(v);
       if (grown.size() > seed.size()) {
         const Eigen::Vector3d Y = joint.solve(grown);
         const TriangulatedJoint g = joint.result(Y, grown, joint.errors(Y, grown));
@@ -262,6 +330,7 @@ Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& given_views,
     throw std::invalid_argument("triangulateSkeleton: needs at least 2 views, got " +
                                 std::to_string(views.size()));
   std::vector<const CameraModel*> cameras;
+  std::vector<double> sides;
   for (size_t v = 0; v < views.size(); ++v) {
     if (!views[v].camera)
       throw std::invalid_argument("triangulateSkeleton: view " + std::to_string(v) +
@@ -272,6 +341,7 @@ Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& given_views,
                                   std::to_string(views[v].joints.size()) + " joints, expected " +
                                   std::to_string(kNumJoints));
     cameras.push_back(views[v].camera);
+    sides.push_back(cropSide(views[v]));
   }
   Skeleton3DEstimate estimate;
   if (options.left_right_check) estimate.left_right_exchanges = assignLeftRight(checked, options);
@@ -279,7 +349,7 @@ Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& given_views,
   std::vector<Joint2D> observations(views.size());
   for (int j = 0; j < kNumJoints; ++j) {
     for (size_t v = 0; v < views.size(); ++v) observations[v] = views[v].joints[j];
-    estimate.joints[j] = triangulateJoint(cameras, observations, options);
+    estimate.joints[j] = triangulateJoint(cameras, observations, options, sides);
   }
   if (options.max_bone_ratio > 0) {
     // limbs() lists each parent before its children, so a parent is final when its child is
@@ -298,7 +368,7 @@ Skeleton3DEstimate triangulateSkeleton(const std::vector<View2D>& given_views,
       const double max_length = options.max_bone_ratio * nominalLimbLengths()[i];
       if ((joint.position - from).norm() <= max_length) continue;
       for (size_t v = 0; v < views.size(); ++v) observations[v] = views[v].joints[child];
-      if (triangulateJointNear(cameras, observations, options, from, max_length, joint)) {
+      if (triangulateJointNear(cameras, observations, options, from, max_length, joint, sides)) {
         ++estimate.bone_corrections;
       } else {
         ++estimate.implausible_bones;

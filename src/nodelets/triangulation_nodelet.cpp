@@ -257,7 +257,8 @@ void TriangulationNodelet::publish(const Grouper::Instant& instant) {
         NODELET_ERROR("%s: %s", camera.keypoints_topic.c_str(), problem.c_str());
       continue;
     }
-    views.push_back(View2D{nullptr, toJoints(msg)});
+    // The crop's side scales the reprojection errors (0, no crop: the image width).
+    views.push_back(View2D{nullptr, toJoints(msg), static_cast<double>(msg.crop.width)});
   }
   for (size_t v = 0; v < views.size(); ++v) views[v].camera = &models[v];  // models is stable now
   if (static_cast<int>(views.size()) < params_.triangulation.min_views) {

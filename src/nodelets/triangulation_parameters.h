@@ -54,7 +54,13 @@ inline TriangulationParameters readTriangulationParameters(const ros::NodeHandle
   pnh.param("min_views", t.min_views, t.min_views);
   g.min_views = t.min_views;
   pnh.param("min_confidence", t.min_confidence, t.min_confidence);
-  pnh.param("max_reprojection_error", t.max_reprojection_error, t.max_reprojection_error);
+  pnh.param("max_reprojection_fraction", t.max_reprojection_fraction, t.max_reprojection_fraction);
+  if (pnh.hasParam("max_reprojection_error"))
+    ROS_WARN(
+        "%s: ~max_reprojection_error (px) is replaced by ~max_reprojection_fraction (a view's "
+        "reprojection error as a fraction of its crop side, so that one value fits every "
+        "camera); ignoring it, ~max_reprojection_fraction is %g",
+        pnh.getNamespace().c_str(), t.max_reprojection_fraction);
   pnh.param("left_right_check", t.left_right_check, t.left_right_check);
   pnh.param("max_bone_ratio", t.max_bone_ratio, t.max_bone_ratio);
   std::string rule = viewRuleName(t.rule);
@@ -95,7 +101,7 @@ inline TriangulationConfig toConfig(const TriangulationOptions& t) {
   TriangulationConfig c;
   c.view_rule = viewRuleName(t.rule);
   c.min_confidence = t.min_confidence;
-  c.max_reprojection_error = t.max_reprojection_error;
+  c.max_reprojection_fraction = t.max_reprojection_fraction;
   c.left_right_check = t.left_right_check;
   c.max_bone_ratio = t.max_bone_ratio;
   return c;
@@ -109,8 +115,8 @@ inline void applyConfig(TriangulationConfig& r, const TriangulationConfig& now,
        [&](const std::string& v) { t.rule = parseViewRule(v); });
   take("min_confidence", r.min_confidence, now.min_confidence, refused,
        [&](double v) { t.min_confidence = v; });
-  take("max_reprojection_error", r.max_reprojection_error, now.max_reprojection_error, refused,
-       [&](double v) { t.max_reprojection_error = v; });
+  take("max_reprojection_fraction", r.max_reprojection_fraction, now.max_reprojection_fraction,
+       refused, [&](double v) { t.max_reprojection_fraction = v; });
   take("left_right_check", r.left_right_check, now.left_right_check, refused,
        [&](bool v) { t.left_right_check = v; });
   take("max_bone_ratio", r.max_bone_ratio, now.max_bone_ratio, refused,

@@ -47,7 +47,7 @@ const std::string kUsage =
         "                        [--[no-]subpixel] [--subpixel-blur S] [--[no-]flip-test]\n"
         "                        [--[no-]left-right-check]\n"
         "                        [--view-rule weighted|official] [--max-bone-ratio R]\n"
-        "                        [--max-reprojection-error PX] [--min-confidence C] [--limit N]\n"
+        "                        [--max-reprojection-fraction F] [--min-confidence C] [--limit N]\n"
         "                        [--precision fp32|bf16|auto] [--localiser L.pt]\n"
         "                        [--localiser-every N] [--filter | --no-filter]\n"
         "                        [--filter-<option> V ...] [--rate HZ] [--unfiltered-out "

@@ -26,12 +26,13 @@ const std::string kUsage =
     std::string(
         "usage: triangulate_poses --rig RIG.yaml --in POSES.json --out OUT.json [--gt GT.json]\n"
         "                         [--[no-]left-right-check] [--view-rule weighted|official]\n"
-        "                         [--max-bone-ratio R] [--max-reprojection-error PX]\n"
+        "                         [--max-bone-ratio R] [--max-reprojection-fraction F]\n"
         "                         [--min-confidence C]\n"
         "\n"
         "Triangulates each frame of POSES.json again from its views' 2D joints (joints_2d,\n"
-        "confidence: a joint of confidence 0 is not detected) with the cameras of RIG.yaml, and\n"
-        "writes OUT.json with the new joints_3d and the same views. The options are\n"
+        "confidence: a joint of confidence 0 is not detected) and crops (none: the full frame)\n"
+        "with the cameras of RIG.yaml, and writes OUT.json with the new joints_3d and the same "
+        "views. The options are\n"
         "offline_pipeline's (the triangulation nodelet's parameters, same defaults), so the\n"
         "pipeline's own file triangulated with its own options gives its own joints back.\n"
         "Prints one JSON line: frames, left_right_exchanges, bone_corrections,\n"
@@ -96,7 +97,8 @@ int main(int argc, char** argv) {
                                    "': expected " + std::to_string(tp::kNumJoints) +
                                    " joints_2d, got " +
                                    std::to_string(view->second.joints_2d.size()));
-        views.push_back(tp::View2D{&cameras.at(camera.name), tp::viewJoints(view->second)});
+        views.push_back(tp::View2D{&cameras.at(camera.name), tp::viewJoints(view->second),
+                                   view->second.has_crop ? view->second.crop.width : 0.0});
       }
       const tp::Skeleton3DEstimate skeleton = tp::triangulateViews(views, options);
       exchanges += skeleton.left_right_exchanges;

@@ -19,9 +19,10 @@ constexpr const char* kTriangulationFlagsUsage =
     "  --max-bone-ratio R  a joint further than R x its limb's nominal length from its parent\n"
     "                 is solved again from the views that fit (default 1.5; 0: off, the\n"
     "                 official protocol)\n"
-    "  --max-reprojection-error PX, --min-confidence C  the triangulation's outlier-view\n"
-    "                 rejection and weighted-rule threshold (defaults: TriangulationOptions, as\n"
-    "                 the triangulation nodelet's ~max_reprojection_error, ~min_confidence)\n";
+    "  --max-reprojection-fraction F, --min-confidence C  the triangulation's outlier-view\n"
+    "                 rejection (a view's reprojection error as a fraction of its crop side; 0:\n"
+    "                 off) and weighted-rule threshold (defaults: TriangulationOptions, as the\n"
+    "                 triangulation nodelet's ~max_reprojection_fraction, ~min_confidence)\n";
 
 // A switch (--[no-]left-right-check): true when `flag` is one, and applied.
 inline bool triangulationSwitch(const std::string& flag, TriangulationOptions& options) {
@@ -41,10 +42,15 @@ inline bool triangulationFlag(const Cli& cli, const std::string& flag, const std
     options.max_bone_ratio = cli.parseDouble(flag, value);
     if (!std::isfinite(options.max_bone_ratio))
       cli.usageError("--max-bone-ratio: must be finite (0 or less: off)");
+  } else if (flag == "--max-reprojection-fraction") {
+    options.max_reprojection_fraction = cli.parseDouble(flag, value);
+    if (std::isnan(options.max_reprojection_fraction))
+      cli.usageError("--max-reprojection-fraction: must be a number (0 or less: off)");
   } else if (flag == "--max-reprojection-error") {
-    options.max_reprojection_error = cli.parseDouble(flag, value);
-    if (std::isnan(options.max_reprojection_error))
-      cli.usageError("--max-reprojection-error: must be a number (0 or less: off)");
+    cli.usageError(
+        "--max-reprojection-error (px) is replaced by --max-reprojection-fraction: a view's "
+        "reprojection error as a fraction of its crop side, so that one value fits every "
+        "camera resolution and distance (default 0.05)");
   } else if (flag == "--min-confidence") {
     options.min_confidence = cli.parseDouble(flag, value);
     if (!std::isfinite(options.min_confidence)) cli.usageError("--min-confidence: must be finite");

@@ -69,14 +69,18 @@ METRICS = (("mpjpe", "mpjpe_mm"), ("hidden", "mpjpe_hidden_joints_mm"), ("jdr", 
            ("collapse", "lr_collapse"))
 FIELDS = (["label", "kind", "step", "split", "decoding", "mean"]
           + [f"{b}_{m}" for b in KINDS for m, _ in METRICS]
-          + ["md5", "model", "scored_utc", "subpixel_blur"])
+          + ["md5", "model", "scored_utc", "subpixel_blur", "triangulation"])
+# The triangulation the C++ pipeline scores with: rows scored with another one are not compared
+# (the weighted rule's ray midpoint with relative rejection, session 37, is ~1 mm better on the
+# same 2D joints than the DLT with 20-px rejection of the rows before the column, "dlt").
+TRIANGULATION = "midpoint"
 EXTRAS = "extras.csv"
 # An extra benchmark's row: the metrics above, the share of joints > 150 mm, the wrists (the tail
 # the postures were added for, MODEL_CARD.md session 23).
 WRISTS = ("lwri", "rwri")
 EXTRA_FIELDS = (["label", "kind", "step", "benchmark", "split", "decoding"]
                 + [m for m, _ in METRICS] + ["gross"] + [f"{j}_mpjpe" for j in WRISTS]
-                + ["md5", "model", "scored_utc", "subpixel_blur"])
+                + ["md5", "model", "scored_utc", "subpixel_blur", "triangulation"])
 # evaluate.py flags of each decoding: the nodelets' defaults, and the official code's.
 DECODINGS = {"defaults": [], "official": ["--no-subpixel", "--no-left-right-check",
                                           "--max-bone-ratio", "0"]}
@@ -126,7 +130,8 @@ def row_from_results(results, label):
     return row
 
 
-def _read_rows(path):
+def _read_rows(path, every_triangulation=False):
+    """A ledger's rows: those scored with this TRIANGULATION (all with every_triangulation)."""
     if not os.path.isfile(path):
         return []
     with open(path) as f:
@@ -134,11 +139,14 @@ def _read_rows(path):
     for r in rows:
         r["step"] = int(r["step"]) if r["step"] else None
         r["subpixel_blur"] = float(r.get("subpixel_blur") or 0.0)  # rows before the column: none
-    return rows
+        r["triangulation"] = r.get("triangulation") or "dlt"
+    return [r for r in rows if every_triangulation or r["triangulation"] == TRIANGULATION]
 
 
 def _append_row(path, fields, row):
-    """Append `row`; a file written with fewer columns (an older ledger) is rewritten first."""
+    """Append `row` (scored now: with this TRIANGULATION unless it says otherwise); a file written
+    with fewer columns (an older ledger) is rewritten first."""
+    row = {"triangulation": TRIANGULATION, **row}
     header = None
     if os.path.isfile(path):
         with open(path, newline="") as f:
@@ -158,8 +166,8 @@ def _append_row(path, fields, row):
         writer.writerow({k: row.get(k, "") for k in fields})
 
 
-def read_ledger(exports):
-    rows = _read_rows(os.path.join(exports, LEDGER))
+def read_ledger(exports, every_triangulation=False):
+    rows = _read_rows(os.path.join(exports, LEDGER), every_triangulation)
     for r in rows:
         r["mean"] = float(r["mean"])
     return rows
@@ -290,7 +298,8 @@ def _score_once(model, label, rows, append, match, blur, out, run, metrics, args
     with ScoringLock(args.exports):
         results = run(out)
     row = {"label": label, "kind": kind, "step": step, **match, "md5": digest, "model": model,
-           "subpixel_blur": blur, **metrics(results), "scored_utc": _utc_now()}
+           "subpixel_blur": blur, "triangulation": TRIANGULATION, **metrics(results),
+           "scored_utc": _utc_now()}
     append(row)
     return row, True
 
@@ -438,7 +447,8 @@ def watch(args, evaluate_fn=evaluate_model, polls=None):
     # A restarted watch goes on after the newest step of its tag in the ledger (recover_missed
     # takes the ones in between from the run), instead of from the run's newest export.
     prefix = f"{args.tag}_"
-    seen = {r["step"] for r in read_ledger(args.exports) if r["label"].startswith(prefix)
+    seen = {r["step"] for r in read_ledger(args.exports, every_triangulation=True)
+            if r["label"].startswith(prefix)
             and r["label"][len(prefix):].isdigit()}
     n = 0
     if args.shipped and os.path.isfile(args.shipped):  # the rule's reference, once per file

@@ -5,7 +5,7 @@ triangulation flags), and scored against the benchmark's ground truth. The 2D jo
 so the settings differ only by the triangulation (view rule, outlier rejection, left/right and
 bone-length checks). Choose a setting on the selection split, then report it on the test split.
 
-  --set NAME=FLAGS   a setting: NAME=--max-reprojection-error 10 (repeatable); the setting
+  --set NAME=FLAGS   a setting: NAME=--max-reprojection-fraction 0.04 (repeatable); the setting
                      "defaults" (no flags) is always first
 
 Prints the MPJPE (mm, frames pooled as evaluate.py pools them) per benchmark and setting and the

@@ -143,15 +143,37 @@ TEST(Triangulation, OutlierViewIsRejected) {
   EXPECT_LT((kept.position - X).norm(), 1e-6);
   EXPECT_LT(kept.reprojection_error, 1e-6);
   EXPECT_NEAR(kept.confidence, (0.9 + 0.95 + 0.7) / 3, 1e-6);
-  options.max_reprojection_error = 0;  // disabled: the outlier pulls the point away
+  options.max_reprojection_fraction = 0;  // disabled: the outlier pulls the point away
   const TriangulatedJoint all = triangulateJoint(pointers(cams), obs, options);
   EXPECT_EQ(all.num_views, 4);
   EXPECT_GT((all.position - X).norm(), 5e-3);
   EXPECT_GT(all.reprojection_error, 5.0);
   // Never below min_views: with two views left nothing more is dropped.
-  options.max_reprojection_error = 1e-12;
+  options.max_reprojection_fraction = 1e-12;
   options.min_views = 3;
   EXPECT_EQ(triangulateJoint(pointers(cams), obs, options).num_views, 3);
+}
+
+// The same 30-px error is gross where the crops (the person) are 300 px wide and within the
+// network's precision where they are 3000 px wide: rejection judges it relative to the crop side.
+TEST(Triangulation, ReprojectionErrorIsJudgedRelativeToTheCropSide) {
+  const auto cams = h36mCameras();
+  const Eigen::Vector3d X(0.3, -0.1, 1.2);
+  auto obs = observe(cams, X, {0.9f, 0.8f, 0.95f, 0.7f});
+  obs[1].x += 30.0;
+  const TriangulationOptions options;
+  EXPECT_EQ(triangulateJoint(pointers(cams), obs, options, {300, 300, 300, 300}).num_views, 3);
+  EXPECT_EQ(triangulateJoint(pointers(cams), obs, options, {3000, 3000, 3000, 3000}).num_views, 4);
+  // without crop sides the image width (1000 px) is the scale: 0.03 of it, 30 px, is not exceeded
+  // by the outlier's own share of the error
+  EXPECT_EQ(triangulateJoint(pointers(cams), obs, options).num_views, 4);
+  EXPECT_THROW(triangulateJoint(pointers(cams), obs, options, {300, 300}), std::invalid_argument);
+  std::vector<View2D> views(2);
+  views[0].camera = &cams[0];
+  EXPECT_DOUBLE_EQ(cropSide(views[0]), 1000.0);
+  views[0].crop_side = 250.0;
+  EXPECT_DOUBLE_EQ(cropSide(views[0]), 250.0);
+  EXPECT_DOUBLE_EQ(cropSide(views[1]), 0.0);  // no camera, no crop: no scale
 }
 
 // Two confident views agree on a wrist a metre from the elbow: reprojection error cannot reject
@@ -242,7 +264,7 @@ TEST(Triangulation, OfficialViewRule) {
   const Eigen::Vector3d X(-0.2, 0.4, 0.6);
   TriangulationOptions options;
   options.rule = TriangulationOptions::ViewRule::kOfficial;
-  options.max_reprojection_error = 0;
+  options.max_reprojection_fraction = 0;
   const auto views = [&](const std::vector<float>& conf) {
     return triangulateJoint(pointers(cams), observe(cams, X, conf), options).views;
   };
@@ -285,6 +307,35 @@ TEST(Triangulation, WeightsPullTowardsConfidentViews) {
   const double zero = (triangulateDlt(P, px, {1, 1, 1, 0}) - X).norm();
   EXPECT_LT(down, 0.2 * equal);
   EXPECT_LT(zero, 1e-9);
+}
+
+// The weighted rule's solver: exact on exact rays, pulled towards heavy rays, NaN for parallel
+// ones.
+TEST(Triangulation, MidpointOfTheRays) {
+  const auto cams = h36mCameras();
+  const Eigen::Vector3d X(0.1, 0.1, 1.0);
+  std::vector<Eigen::Vector3d> centres, directions;
+  for (const auto& c : cams) {
+    centres.push_back(c.centre());
+    directions.push_back(c.pixelToRay(c.project(X)));
+  }
+  EXPECT_LT((triangulateMidpoint(centres, directions, {}) - X).norm(), 1e-9);
+  directions[3] = cams[3].pixelToRay(cams[3].project(X) + Eigen::Vector2d(15.0, 0.0));
+  const double equal = (triangulateMidpoint(centres, directions, {}) - X).norm();
+  const double down = (triangulateMidpoint(centres, directions, {1, 1, 1, 0.05}) - X).norm();
+  EXPECT_GT(equal, 1e-3);
+  EXPECT_LT(down, 0.2 * equal);
+  EXPECT_LT((triangulateMidpoint(centres, directions, {1, 1, 1, 0}) - X).norm(), 1e-9);
+  // the same ray twice: no point
+  EXPECT_FALSE(triangulateMidpoint({centres[0], centres[0]}, {directions[0], directions[0]}, {})
+                   .allFinite());
+  EXPECT_THROW(triangulateMidpoint({centres[0]}, {directions[0]}, {}), std::invalid_argument);
+  EXPECT_THROW(triangulateMidpoint(centres, directions, {1, 1, 1, -1}), std::invalid_argument);
+  EXPECT_THROW(triangulateMidpoint(centres, directions, {1, 0, 0, 0}), std::invalid_argument);
+  EXPECT_THROW(triangulateMidpoint({centres[0], centres[1]},
+                                   {directions[0], Eigen::Vector3d(NAN, 0, 1)}, {}),
+               std::invalid_argument);
+  EXPECT_THROW(triangulateMidpoint(centres, {directions[0]}, {}), std::invalid_argument);
 }
 
 TEST(Triangulation, BadInputIsAClearErrorNeverACrash) {

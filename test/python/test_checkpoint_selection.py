@@ -498,9 +498,11 @@ def test_rows_of_other_decoding_defaults_are_scored_again_and_never_compared(tmp
     export(shipped, 16000, seed=9)
     old_fields = [f for f in cs.FIELDS if f != "subpixel_blur"]
     old = {**ledger_row("shipped", 0.0, md5=cs.md5_of(str(shipped))),
-           **cs.row_from_results(results_for("shipped", {b: 42.0 for b in cs.KINDS}), "shipped")}
+           **cs.row_from_results(results_for("shipped", {b: 42.0 for b in cs.KINDS}), "shipped"),
+           "triangulation": cs.TRIANGULATION}
     stale = {**ledger_row("t_500", 0.0), **cs.row_from_results(
-        results_for("t_500", {b: 30.0 for b in cs.KINDS}), "t_500")}  # far better, other defaults
+        results_for("t_500", {b: 30.0 for b in cs.KINDS}), "t_500"),
+        "triangulation": cs.TRIANGULATION}  # far better, other defaults
     with open(exports / cs.LEDGER, "w") as f:
         f.write(",".join(old_fields) + "\n")
         for r in (old, stale):
@@ -528,3 +530,37 @@ def test_rows_of_other_decoding_defaults_are_scored_again_and_never_compared(tmp
     cs.report(args)
     out = capsys.readouterr().out
     assert "no candidate scored yet" in out and "| t_500 |" not in out  # 30.0 was other defaults
+
+
+def test_rows_of_another_triangulation_are_never_compared(tmp_path):
+    """Rows from before the triangulation column (the DLT with px rejection) are left out of the
+    rule, so the shipped file is scored again with the triangulation in force; the watch still
+    knows which steps it scored."""
+    exports = tmp_path / "exports"
+    exports.mkdir()
+    shipped = tmp_path / "shipped.pt"
+    export(shipped, 16000, seed=9)
+    old_fields = [f for f in cs.FIELDS if f != "triangulation"]
+    old = {**ledger_row("shipped", 1.0, md5=cs.md5_of(str(shipped))),
+           **cs.row_from_results(results_for("shipped", {b: 42.0 for b in cs.KINDS}), "shipped")}
+    with open(exports / cs.LEDGER, "w") as f:
+        f.write(",".join(old_fields) + "\n")
+        f.write(",".join(str(old.get(k, "")) for k in old_fields) + "\n")
+    assert cs.read_ledger(str(exports)) == []
+    assert [r["triangulation"] for r in cs.read_ledger(str(exports), every_triangulation=True)] == [
+        "dlt"]
+    calls = []
+
+    def fake_evaluate(model, label, split, decoding, out, args, benchmarks=None):
+        calls.append(label)
+        return results_for(label, {b: 41.0 for b in cs.KINDS})
+
+    args = cs.build_parser().parse_args(["--exports", str(exports), "--shipped", str(shipped),
+                                         "--eval-dir", str(tmp_path / "eval"), "--rule-extras",
+                                         "none", "report"])
+    row = cs.score(str(shipped), "shipped", "selection", "defaults", args, fake_evaluate)
+    assert calls == ["shipped"] and row["triangulation"] == cs.TRIANGULATION
+    assert [r["triangulation"] for r in cs.read_ledger(str(exports), every_triangulation=True)] == [
+        "dlt", cs.TRIANGULATION]
+    cs.score(str(shipped), "shipped", "selection", "defaults", args, fake_evaluate)
+    assert calls == ["shipped"]

@@ -97,7 +97,7 @@ def test_bone_check_is_counted_and_can_be_turned_off(dataset, tmp_path):
 def test_triangulation_flags_are_checked_by_name(dataset, tmp_path):
     binary, data = dataset
     out = str(tmp_path / "out.json")
-    for flag in ("--max-reprojection-error", "--min-confidence"):
+    for flag in ("--max-reprojection-fraction", "--min-confidence"):
         bad = run(binary, data, out, flag, "nan")
         assert bad.returncode != 0 and flag in bad.stderr
     # min_confidence above every peak: no view votes, so no joint is triangulated

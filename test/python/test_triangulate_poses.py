@@ -86,9 +86,11 @@ def test_other_options_give_other_joints(triangulate_poses, evaluated, tmp_path)
 def test_bad_input_names_the_flag_or_the_camera(triangulate_poses, evaluated, tmp_path):
     data, poses, _ = evaluated
     out = str(tmp_path / "o.json")
-    for flag in ("--max-reprojection-error", "--max-bone-ratio", "--min-confidence"):
+    for flag in ("--max-reprojection-fraction", "--max-bone-ratio", "--min-confidence"):
         bad = run(triangulate_poses, data, poses, out, flag, "nan")
         assert bad.returncode == 2 and flag in bad.stderr
+    old = run(triangulate_poses, data, poses, out, "--max-reprojection-error", "20")
+    assert old.returncode == 2 and "replaced by --max-reprojection-fraction" in old.stderr
     bad = run(triangulate_poses, data, poses, out, "--view-rule", "best")
     assert bad.returncode == 2 and "--view-rule" in bad.stderr
     stranger = json.load(open(poses))
@@ -101,10 +103,10 @@ def test_bad_input_names_the_flag_or_the_camera(triangulate_poses, evaluated, tm
 
 
 def test_sweep_helpers():
-    assert parse_setting("loose=--max-reprojection-error 40") == (
-        "loose", ["--max-reprojection-error", "40"])
+    assert parse_setting("loose=--max-reprojection-fraction 0.1") == (
+        "loose", ["--max-reprojection-fraction", "0.1"])
     with pytest.raises(ValueError, match="NAME=FLAGS"):
-        parse_setting("--max-reprojection-error 40")
+        parse_setting("--max-reprojection-fraction 0.1")
     lines = [{"frames": 10, "mpjpe_mm": 30.0}, {"frames": 30, "mpjpe_mm": 50.0},
              {"frames": 5, "mpjpe_mm": None}]
     assert pooled(lines) == pytest.approx(45.0)

@@ -54,7 +54,7 @@ class Reconfigure(unittest.TestCase):
         cls.responses["official"] = cls.client.update_configuration({"view_rule": "official"})
         # Without the outlier-view rejection, which could also drop the exchanged views.
         cls.client.update_configuration({"view_rule": "weighted", "min_confidence": 0.05,
-                                         "max_reprojection_error": 0.0})
+                                         "max_reprojection_fraction": 0.0})
         cls.exchanges = {"before": cls._exchanges()}
         cls.phase("exchanged", None, exchange_knees=True)
         cls.exchanges["exchanged"] = cls._exchanges()
