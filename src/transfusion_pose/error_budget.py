@@ -115,24 +115,14 @@ def budget(frames, gross_px=8.0, seed=0):
 def frames_of_evaluation(folder, label=None):
     """The (pose frame, gt frame, rig, image size) of every benchmark in an evaluate.py --out folder
     (its results.json names the benchmark folders and the models) -> {benchmark: [...]}."""
-    from transfusion_pose.evaluate import load_pose_file, model_image_size
+    from transfusion_pose.evaluate import evaluation_parts, load_pose_file, model_image_size
     from transfusion_pose.rig import load_rig
-    path = os.path.join(folder, "results.json")
-    if not os.path.isfile(path):
-        raise ValueError(f"--evaluation: {path} does not exist (an evaluate.py --out folder)")
-    with open(path) as f:
-        report = json.load(f)
     got = {}
-    for bench, labels in report["results"].items():
-        if label is None and len(labels) != 1:
-            raise ValueError(f"--label: {folder} holds {sorted(labels)}; name one")
-        name = label if label is not None else next(iter(labels))
-        if name not in labels:
-            raise ValueError(f"--label: no {name!r} in {folder} ({sorted(labels)})")
-        size = model_image_size(labels[name]["model"])[0]
+    for bench, (model, parts) in evaluation_parts(folder, label).items():
+        size = model_image_size(model)[0]
         frames = []
-        for k, part in enumerate(report["benchmarks"][bench]):
-            poses = load_pose_file(os.path.join(folder, f"{bench}__{name}__part{k}.json"))
+        for pose_path, part in parts:
+            poses = load_pose_file(pose_path)
             gt = {f["id"]: f for f in load_pose_file(os.path.join(part, "gt.json"))["frames"]}
             rig = load_rig(os.path.join(part, "rig.yaml"))
             frames += [(f, gt[f["id"]], rig, size) for f in poses["frames"] if f["id"] in gt]

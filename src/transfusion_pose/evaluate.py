@@ -99,6 +99,28 @@ def benchmark_worlds(name, split, parts):
 # Pose files and metrics
 
 
+def evaluation_parts(folder, label=None):
+    """The pose files of an evaluate.py --out folder (its results.json names the benchmark parts
+    and the models) -> {benchmark: (model path, [(pose file, part folder)])} of the model
+    `label` (default: the only one). ValueError naming the flag (--evaluation, --label)."""
+    path = os.path.join(folder, "results.json")
+    if not os.path.isfile(path):
+        raise ValueError(f"--evaluation: {path} does not exist (an evaluate.py --out folder)")
+    with open(path) as f:
+        report = json.load(f)
+    got = {}
+    for bench, labels in report["results"].items():
+        if label is None and len(labels) != 1:
+            raise ValueError(f"--label: {folder} holds {sorted(labels)}; name one")
+        name = label if label is not None else next(iter(labels))
+        if name not in labels:
+            raise ValueError(f"--label: no {name!r} in {folder} ({sorted(labels)})")
+        got[bench] = (labels[name].get("model"),
+                      [(os.path.join(folder, f"{bench}__{name}__part{k}.json"), part)
+                       for k, part in enumerate(report["benchmarks"][bench])])
+    return got
+
+
 def load_pose_file(path):
     """Pose JSON (pose_file.h format) -> dict; ValueError naming the file when malformed."""
     if not os.path.isfile(path):

@@ -19,7 +19,7 @@ import shlex
 import subprocess
 import tempfile
 
-from transfusion_pose.evaluate import PIPELINE_CANDIDATES, find_binary
+from transfusion_pose.evaluate import PIPELINE_CANDIDATES, evaluation_parts, find_binary
 
 TRIANGULATE_POSES_CANDIDATES = tuple(c.replace("offline_pipeline", "triangulate_poses")
                                      for c in PIPELINE_CANDIDATES)
@@ -27,21 +27,7 @@ TRIANGULATE_POSES_CANDIDATES = tuple(c.replace("offline_pipeline", "triangulate_
 
 def pose_files(folder, label=None):
     """{benchmark: [(pose file, benchmark part folder)]} of an evaluate.py --out folder."""
-    path = os.path.join(folder, "results.json")
-    if not os.path.isfile(path):
-        raise ValueError(f"--evaluation: {path} does not exist (an evaluate.py --out folder)")
-    with open(path) as f:
-        report = json.load(f)
-    got = {}
-    for bench, labels in report["results"].items():
-        if label is None and len(labels) != 1:
-            raise ValueError(f"--label: {folder} holds {sorted(labels)}; name one")
-        name = label if label is not None else next(iter(labels))
-        if name not in labels:
-            raise ValueError(f"--label: no {name!r} in {folder} ({sorted(labels)})")
-        got[bench] = [(os.path.join(folder, f"{bench}__{name}__part{k}.json"), part)
-                      for k, part in enumerate(report["benchmarks"][bench])]
-    return got
+    return {bench: parts for bench, (_, parts) in evaluation_parts(folder, label).items()}
 
 
 def triangulate(binary, poses, part, flags, out):

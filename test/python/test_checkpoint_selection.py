@@ -487,6 +487,20 @@ def test_extra_benchmarks_are_recorded_beside_the_rule(tmp_path, capsys):
         cs.build_parser().parse_args(["--rule-extras", "gestures_h36m,h36m_s9", "report"])
 
 
+def scoring_of_the_shipped(tmp_path, exports, shipped):
+    """-> (report args with --shipped, the labels evaluated, an evaluate that scores 41.0 mm)."""
+    calls = []
+
+    def fake_evaluate(model, label, split, decoding, out, args, benchmarks=None):
+        calls.append(label)
+        return results_for(label, {b: 41.0 for b in cs.KINDS})
+
+    args = cs.build_parser().parse_args(["--exports", str(exports), "--shipped", str(shipped),
+                                         "--eval-dir", str(tmp_path / "eval"), "--rule-extras",
+                                         "none", "report"])
+    return args, calls, fake_evaluate
+
+
 def test_rows_of_other_decoding_defaults_are_scored_again_and_never_compared(tmp_path, monkeypatch,
                                                                              capsys):
     """A ledger from before the subpixel_blur column (its rows: no smoothing) is rewritten with
@@ -509,15 +523,7 @@ def test_rows_of_other_decoding_defaults_are_scored_again_and_never_compared(tmp
             f.write(",".join(str(r.get(k, "")) for k in old_fields) + "\n")
     assert [r["subpixel_blur"] for r in cs.read_ledger(str(exports))] == [0.0, 0.0]
     monkeypatch.setattr(cs, "decoding_blur", lambda decoding: 1.0 if decoding == "defaults" else 0.0)
-    calls = []
-
-    def fake_evaluate(model, label, split, decoding, out, args, benchmarks=None):
-        calls.append(label)
-        return results_for(label, {b: 41.0 for b in cs.KINDS})
-
-    args = cs.build_parser().parse_args(["--exports", str(exports), "--shipped", str(shipped),
-                                         "--eval-dir", str(tmp_path / "eval"), "--rule-extras",
-                                         "none", "report"])
+    args, calls, fake_evaluate = scoring_of_the_shipped(tmp_path, exports, shipped)
     row = cs.score(str(shipped), "shipped", "selection", "defaults", args, fake_evaluate)
     assert calls == ["shipped"] and row["subpixel_blur"] == 1.0
     rows = cs.read_ledger(str(exports))
@@ -549,15 +555,7 @@ def test_rows_of_another_triangulation_are_never_compared(tmp_path):
     assert cs.read_ledger(str(exports)) == []
     assert [r["triangulation"] for r in cs.read_ledger(str(exports), every_triangulation=True)] == [
         "dlt"]
-    calls = []
-
-    def fake_evaluate(model, label, split, decoding, out, args, benchmarks=None):
-        calls.append(label)
-        return results_for(label, {b: 41.0 for b in cs.KINDS})
-
-    args = cs.build_parser().parse_args(["--exports", str(exports), "--shipped", str(shipped),
-                                         "--eval-dir", str(tmp_path / "eval"), "--rule-extras",
-                                         "none", "report"])
+    args, calls, fake_evaluate = scoring_of_the_shipped(tmp_path, exports, shipped)
     row = cs.score(str(shipped), "shipped", "selection", "defaults", args, fake_evaluate)
     assert calls == ["shipped"] and row["triangulation"] == cs.TRIANGULATION
     assert [r["triangulation"] for r in cs.read_ledger(str(exports), every_triangulation=True)] == [
