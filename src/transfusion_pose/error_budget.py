@@ -146,9 +146,8 @@ def markdown(results):
 def build_parser():
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--evaluation", required=True,
-                   help="an evaluate.py --out folder (results.json and the pose files)")
-    p.add_argument("--label", default=None, help="the model's label there (when it holds several)")
+    from transfusion_pose.evaluate import add_evaluation_args
+    add_evaluation_args(p)
     p.add_argument("--gross-px", type=float, default=8.0,
                    help="a view's 2D joint this many crop px off is a gross error (2 heatmap cells)")
     p.add_argument("--seed", type=int, default=0, help="of the precision rows' noise")

@@ -121,6 +121,15 @@ def evaluation_parts(folder, label=None):
     return got
 
 
+def add_evaluation_args(parser):
+    """--evaluation and --label, the arguments of evaluation_parts, for the tools that read an
+    evaluate.py --out folder."""
+    parser.add_argument("--evaluation", required=True,
+                        help="an evaluate.py --out folder (results.json and the pose files)")
+    parser.add_argument("--label", default=None,
+                        help="the model's label there (when it holds several)")
+
+
 def load_pose_file(path):
     """Pose JSON (pose_file.h format) -> dict; ValueError naming the file when malformed."""
     if not os.path.isfile(path):

@@ -19,7 +19,8 @@ import shlex
 import subprocess
 import tempfile
 
-from transfusion_pose.evaluate import PIPELINE_CANDIDATES, evaluation_parts, find_binary
+from transfusion_pose.evaluate import (PIPELINE_CANDIDATES, add_evaluation_args,
+                                       evaluation_parts, find_binary)
 
 TRIANGULATE_POSES_CANDIDATES = tuple(c.replace("offline_pipeline", "triangulate_poses")
                                      for c in PIPELINE_CANDIDATES)
@@ -87,9 +88,7 @@ def markdown(results, benchmarks):
 def build_parser():
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--evaluation", required=True,
-                   help="an evaluate.py --out folder (results.json and the pose files)")
-    p.add_argument("--label", default=None, help="the model's label there (when it holds several)")
+    add_evaluation_args(p)
     p.add_argument("--set", action="append", default=[], metavar="NAME=FLAGS",
                    help="a setting's triangulate_poses flags (repeatable)")
     p.add_argument("--binary", default=None, help="triangulate_poses (default: the build dirs)")
