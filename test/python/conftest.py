@@ -4,10 +4,20 @@ import pytest
 from transfusion_pose.evaluate import PIPELINE_CANDIDATES, find_binary
 
 
-@pytest.fixture(scope="session")
-def offline_pipeline():
-    """The built C++ offline_pipeline (the tests that run it skip, saying why, without a build)."""
+def _built(name):
+    """A built C++ tool (the tests that run it skip, saying why, without a build)."""
     try:
-        return find_binary(None, PIPELINE_CANDIDATES, "offline_pipeline")
+        return find_binary(None, [c.replace("offline_pipeline", name) for c in PIPELINE_CANDIDATES],
+                           name)
     except ValueError as exc:
         pytest.skip(str(exc))
+
+
+@pytest.fixture(scope="session")
+def offline_pipeline():
+    return _built("offline_pipeline")
+
+
+@pytest.fixture(scope="session")
+def triangulate_poses():
+    return _built("triangulate_poses")

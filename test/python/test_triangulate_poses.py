@@ -9,19 +9,10 @@ import sys
 import numpy as np
 import pytest
 
-from transfusion_pose.evaluate import REPO, find_binary
-from transfusion_pose.triangulation_sweep import (TRIANGULATE_POSES_CANDIDATES, parse_setting,
-                                                  pooled)
+from transfusion_pose.evaluate import REPO
+from transfusion_pose.triangulation_sweep import parse_setting, pooled
 
 MODEL = os.path.join(REPO, "models", "transfusion_pose.pt")
-
-
-@pytest.fixture(scope="module")
-def triangulate_poses():
-    try:
-        return find_binary(None, TRIANGULATE_POSES_CANDIDATES, "triangulate_poses")
-    except ValueError as exc:
-        pytest.skip(str(exc))
 
 
 @pytest.fixture(scope="module")
