@@ -139,13 +139,15 @@ TEST(LeftRight, TriangulationNoLongerCollapsesTheLimbs) {
   const Skeleton3DEstimate checked = triangulateSkeleton(views, TriangulationOptions());
   EXPECT_EQ(plain.left_right_exchanges, 0);
   EXPECT_EQ(checked.left_right_exchanges, 3);
-  // As labelled, the outlier-view rejection rescues some of these joints but not all.
+  // As labelled, the outlier-view rejection rescues some of these joints but not all: the worst
+  // stays centimetres off (4.5 with the ray midpoint and relative rejection), the checked ones
+  // are within 1 cm.
   double worst_plain = 0.0;
   for (const char* joint : {"lkne", "rkne", "lwri", "rwri"}) {
     worst_plain = std::max(worst_plain, jointError(plain, X, joint));
     EXPECT_LT(jointError(checked, X, joint), 0.01) << joint;
   }
-  EXPECT_GT(worst_plain, 0.05);
+  EXPECT_GT(worst_plain, 0.03);
   // The caller's views are not changed by the check.
   EXPECT_NEAR(views[2].joints[jointIndex("lwri")].x, cams[2].project(X[jointIndex("rwri")]).x(),
               6.0);
