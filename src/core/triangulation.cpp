@@ -147,8 +147,9 @@ Eigen::Vector3d triangulateMidpoint(const std::vector<Eigen::Vector3d>& centres,
 
 namespace {
 
-// One joint's observations: the (weighted) DLT over a subset of the views and its per-view
-// distorted-pixel reprojection errors, also relative to each view's crop side.
+// One joint's observations: the rule's solve over a subset of the views (the weighted ray
+// midpoint, or the official DLT) and its per-view distorted-pixel reprojection errors, also
+// relative to each view's crop side.
 class JointViews {
  public:
   JointViews(const std::vector<const CameraModel*>& cameras,
