@@ -53,7 +53,7 @@ import time
 import numpy as np
 
 from transfusion_pose.evaluate import BENCHMARKS, DEFAULT_BENCHMARKS, GROSS_ERROR_MM as GROSS_MM
-from transfusion_pose.evaluate import WORLD_MEANS
+from transfusion_pose.evaluate import TRIANGULATION, WORLD_MEANS
 from transfusion_pose.export import read_metadata
 from transfusion_pose.skeleton import JOINTS
 
@@ -70,10 +70,9 @@ METRICS = (("mpjpe", "mpjpe_mm"), ("hidden", "mpjpe_hidden_joints_mm"), ("jdr", 
 FIELDS = (["label", "kind", "step", "split", "decoding", "mean"]
           + [f"{b}_{m}" for b in KINDS for m, _ in METRICS]
           + ["md5", "model", "scored_utc", "subpixel_blur", "triangulation"])
-# The triangulation the C++ pipeline scores with: rows scored with another one are not compared
-# (the weighted rule's ray midpoint with relative rejection, session 37, is ~1 mm better on the
-# same 2D joints than the DLT with 20-px rejection of the rows before the column, "dlt").
-TRIANGULATION = "midpoint"
+# Rows scored with another triangulation than evaluate.TRIANGULATION are not compared: the ray
+# midpoint with relative rejection (session 37) is ~1 mm better on the same 2D joints than the DLT
+# with 20-px rejection of the rows before the column.
 EXTRAS = "extras.csv"
 # An extra benchmark's row: the metrics above, the share of joints > 150 mm, the wrists (the tail
 # the postures were added for, MODEL_CARD.md session 23).

@@ -457,12 +457,18 @@ def markdown_table(results):
     return "\n".join(lines)
 
 
+# The C++ triangulation the pose files come from (triangulation.h): since session 37 the weighted
+# rule's ray midpoint with rejection relative to the crop; records and ledger rows from before
+# carry none ("dlt": the DLT with 20-px rejection) and are not reused or compared.
+TRIANGULATION = "midpoint"
+
+
 def run_or_reuse(pipeline, part, model, out_json, args):
     """run_pipeline, recording the run next to its pose file; with --reuse an earlier record of
     the same model file on the same part stands in for it. -> (summary, wall seconds or None)."""
     key = {"model": os.path.abspath(model), "model_bytes": os.path.getsize(model),
            "model_mtime": os.path.getmtime(model), "part": os.path.abspath(part),
-           "crop": args.crop, "precision": args.precision}
+           "crop": args.crop, "precision": args.precision, "triangulation": TRIANGULATION}
     if args.view_rule != "weighted":  # records of earlier runs (weighted) stay reusable
         key["view_rule"] = args.view_rule
     # Records of earlier runs (the official decoding, no left/right check) stay reusable.

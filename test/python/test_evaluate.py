@@ -1,5 +1,6 @@
 """evaluate.py's benchmark splits: the test worlds stay those of the card, the selection worlds
 are new, and no two benchmarks or splits share a world."""
+import json
 import pytest
 
 from transfusion_pose.evaluate import (BENCHMARKS, DEFAULT_BENCHMARKS, MAX_PARTS, SPLITS,
@@ -95,6 +96,27 @@ def test_flip_test_is_off_by_default_and_a_flip_run_never_reuses_a_plain_one(tmp
     evaluate.run_or_reuse("pipeline", str(tmp_path), str(model), out_json, flip)  # reused
     assert len(calls) == 2
     assert "--flip-test" not in calls[0] and calls[1][-1] == "--flip-test"
+
+
+def test_a_pose_file_of_another_triangulation_is_never_reused(tmp_path, monkeypatch):
+    """A record from before the triangulation key (the DLT of session 36 and earlier) is run
+    again; the new record is then reused."""
+    from transfusion_pose import evaluate
+    calls = record_pipeline_runs(monkeypatch, evaluate)
+    model = tmp_path / "m.pt"
+    model.write_bytes(b"x")
+    out_json = str(tmp_path / "part0.json")
+    args = evaluate.build_parser().parse_args(["--models", str(model), "--reuse"])
+    evaluate.run_or_reuse("pipeline", str(tmp_path), str(model), out_json, args)
+    with open(out_json + ".run") as f:
+        record = json.load(f)
+    assert record["key"]["triangulation"] == evaluate.TRIANGULATION
+    del record["key"]["triangulation"]
+    with open(out_json + ".run", "w") as f:
+        json.dump(record, f)
+    evaluate.run_or_reuse("pipeline", str(tmp_path), str(model), out_json, args)  # run again
+    evaluate.run_or_reuse("pipeline", str(tmp_path), str(model), out_json, args)  # reused
+    assert len(calls) == 2
 
 
 def test_peak_smoothing_defaults_to_the_pair_fusions_and_a_run_with_another_never_reuses(
