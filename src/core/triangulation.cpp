@@ -172,6 +172,11 @@ class JointViews {
       if (!(sides_.back() > 0))
         throw std::invalid_argument("triangulateJoint: camera " + std::to_string(i) + " ('" +
                                     cameras[i]->name() + "') has no crop side and no image width");
+      // Each view's ray once: the rejection and the bone re-selection solve many subsets.
+      const Joint2D& o = observations[i];
+      rays_.push_back(options.rule == TriangulationOptions::ViewRule::kWeighted && usable(o)
+                          ? cameras[i]->pixelToRay(Eigen::Vector2d(o.x, o.y))
+                          : Eigen::Vector3d::Zero());
     }
   }
 
@@ -192,7 +197,7 @@ class JointViews {
       for (int v : views) {
         const Joint2D& o = observations_[v];
         centres.push_back(cameras_[v]->centre());
-        directions.push_back(cameras_[v]->pixelToRay(Eigen::Vector2d(o.x, o.y)));
+        directions.push_back(rays_[v]);
         // confidence squared, as the DLT's rows weighted by confidence weigh its squares
         weights.push_back(static_cast<double>(o.confidence) * o.confidence);
       }
@@ -246,7 +251,8 @@ class JointViews {
   const std::vector<const CameraModel*>& cameras_;
   const std::vector<Joint2D>& observations_;
   const TriangulationOptions& options_;
-  std::vector<double> sides_;  // px, per camera
+  std::vector<double> sides_;          // px, per camera
+  std::vector<Eigen::Vector3d> rays_;  // weighted rule: each usable view's ray (world, unit)
 };
 
 }  // namespace
