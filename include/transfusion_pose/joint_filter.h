@@ -73,13 +73,16 @@ struct FilteredSkeleton {
   bool reset = false;               // the filter was reset before this instant (time jump)
 };
 
+// The measurement as a disabled filter passes it: kMeasured where triangulated, else kMissing.
+// Throws std::invalid_argument unless it has kNumJoints joints.
+FilteredSkeleton unfiltered(const Skeleton3DEstimate& measured);
+
 class JointFilter {
  public:
   // Throws std::invalid_argument with jointFilterOptionsProblem's text for bad options.
   explicit JointFilter(const JointFilterOptions& options = {});
 
-  // One instant (stamp in seconds, increasing). With enabled = false: the measurement passed
-  // through with kMeasured / kMissing statuses.
+  // One instant (stamp in seconds, increasing). With enabled = false: unfiltered(measured).
   FilteredSkeleton update(double stamp, const Skeleton3DEstimate& measured);
   // Forgets every track and bone length (bag loop, time jump).
   void reset();

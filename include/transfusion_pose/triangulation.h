@@ -86,6 +86,10 @@ struct Skeleton3DEstimate {
 // the weighted rule at least min_confidence (the official rule then picks by its own threshold).
 bool jointQualifies(const Joint2D& joint, const TriangulationOptions& options);
 
+// A view's weight in the weighted rule's ray midpoint (and the left/right check's): the squared
+// confidence, the weight the DLT's confidence-weighted rows gave each view's squares.
+inline double rayWeight(double confidence) { return confidence * confidence; }
+
 // Plain (weighted) DLT on undistorted pixels. Needs >= 2 projections; throws std::invalid_argument.
 // The official rule's solver (pymvg find3d).
 Eigen::Vector3d triangulateDlt(const std::vector<Eigen::Matrix<double, 3, 4>>& projections,
@@ -94,8 +98,8 @@ Eigen::Vector3d triangulateDlt(const std::vector<Eigen::Matrix<double, 3, 4>>& p
 
 // The point nearest the rays (centres, unit directions) in weighted least squares: the minimum of
 // sum_i w_i |(I - d_i d_i^T)(X - c_i)|^2. Needs >= 2 rays with positive weight (throws
-// std::invalid_argument); NaN when they are parallel. The weighted rule's solver, with w the
-// squared confidence (the weight the DLT's confidence-weighted rows gave each view's squares).
+// std::invalid_argument); NaN when they are parallel. The weighted rule's solver, with w =
+// rayWeight(confidence).
 Eigen::Vector3d triangulateMidpoint(const std::vector<Eigen::Vector3d>& centres,
                                     const std::vector<Eigen::Vector3d>& directions,
                                     const std::vector<double>& weights);

@@ -117,18 +117,22 @@ double median(const std::deque<double>& values) {
 
 }  // namespace
 
-FilteredSkeleton JointFilter::update(double stamp, const Skeleton3DEstimate& measured) {
+FilteredSkeleton unfiltered(const Skeleton3DEstimate& measured) {
   if (static_cast<int>(measured.joints.size()) != kNumJoints)
     throw std::invalid_argument("joint filter: expected " + std::to_string(kNumJoints) +
                                 " joints, got " + std::to_string(measured.joints.size()));
   FilteredSkeleton out;
   out.skeleton = measured;
   out.status.assign(kNumJoints, JointStatus::kMissing);
-  if (!options_.enabled) {
-    for (int j = 0; j < kNumJoints; ++j)
-      if (measured.joints[j].valid) out.status[j] = JointStatus::kMeasured;
-    return out;
-  }
+  for (int j = 0; j < kNumJoints; ++j)
+    if (measured.joints[j].valid) out.status[j] = JointStatus::kMeasured;
+  return out;
+}
+
+FilteredSkeleton JointFilter::update(double stamp, const Skeleton3DEstimate& measured) {
+  FilteredSkeleton out = unfiltered(measured);
+  if (!options_.enabled) return out;
+  out.status.assign(kNumJoints, JointStatus::kMissing);
   double dt = 0;
   if (has_stamp_) {
     dt = stamp - last_stamp_;

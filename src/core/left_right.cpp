@@ -21,6 +21,8 @@ struct Candidate {
   // A = w (I - d d^T), b = A c.
   Eigen::Matrix3d A[2];
   Eigen::Vector3d b[2];
+  // The labels' mean confidence, in the solve and in the cost. rayWeight() of it (the main
+  // solve's weight) was measured level with it (session 38: selection split 39.04 vs 39.01 mm).
   double weight;
   double side;  // crop side (px): errors count in fractions of it
 };

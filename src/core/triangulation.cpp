@@ -198,8 +198,7 @@ class JointViews {
         const Joint2D& o = observations_[v];
         centres.push_back(cameras_[v]->centre());
         directions.push_back(rays_[v]);
-        // confidence squared, as the DLT's rows weighted by confidence weigh its squares
-        weights.push_back(static_cast<double>(o.confidence) * o.confidence);
+        weights.push_back(rayWeight(o.confidence));
       }
       return triangulateMidpoint(centres, directions, weights);
     }

@@ -321,11 +321,6 @@ int main(int argc, char** argv) {
     for (const auto& name : tp::jointNames()) out.joint_names.push_back(name);
     tp::PoseFile unfiltered = out;
     tp::JointFilter filter(args.filter);
-    tp::JointFilter pass_through([] {
-      tp::JointFilterOptions o;
-      o.enabled = false;
-      return o;
-    }());
 
     const auto start = std::chrono::steady_clock::now();
     double fusion_ms = 0, triangulation_ms = 0;
@@ -420,7 +415,7 @@ int main(int argc, char** argv) {
         record.views[rig.cameras[c].name] = tp::viewRecord(view.joints, view.crop.box());
       }
       if (!args.unfiltered_out.empty()) {
-        tp::FrameRecord raw = tp::skeletonRecord(id, pass_through.update(t, result.skeleton));
+        tp::FrameRecord raw = tp::skeletonRecord(id, tp::unfiltered(result.skeleton));
         raw.views = record.views;
         unfiltered.frames.push_back(std::move(raw));
       }

@@ -77,11 +77,6 @@ int main(int argc, char** argv) {
     std::map<std::string, tp::CameraModel> cameras;
     for (const tp::RigCamera& camera : rig.cameras) cameras.emplace(camera.name, camera.model());
     tp::PoseFile file = tp::readPoseFile(in);
-    tp::JointFilter pass_through([] {
-      tp::JointFilterOptions o;
-      o.enabled = false;
-      return o;
-    }());
     long exchanges = 0, corrections = 0, implausible = 0;
     for (tp::FrameRecord& record : file.frames) {
       for (const auto& named : record.views)
@@ -104,7 +99,7 @@ int main(int argc, char** argv) {
       exchanges += skeleton.left_right_exchanges;
       corrections += skeleton.bone_corrections;
       implausible += skeleton.implausible_bones;
-      tp::FrameRecord result = tp::skeletonRecord(record.id, pass_through.update(0.0, skeleton));
+      tp::FrameRecord result = tp::skeletonRecord(record.id, tp::unfiltered(skeleton));
       result.views = std::move(record.views);
       record = std::move(result);
     }

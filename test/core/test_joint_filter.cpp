@@ -230,13 +230,18 @@ TEST(JointFilter, DisabledPassesThrough) {
   JointFilter filter(options);
   Skeleton3DEstimate m = measurement(walk(3));
   m.joints[5].valid = false;
-  const FilteredSkeleton out = filter.update(0.3, m);
-  for (int j = 0; j < kNumJoints; ++j) {
-    EXPECT_EQ(out.status[j], j == 5 ? JointStatus::kMissing : JointStatus::kMeasured);
-    if (j != 5) {
-      EXPECT_EQ(out.skeleton.joints[j].position, m.joints[j].position);
+  // The disabled filter and unfiltered() (the tools' raw records) are one pass-through.
+  for (const FilteredSkeleton& out : {filter.update(0.3, m), unfiltered(m)}) {
+    EXPECT_FALSE(out.reset);
+    for (int j = 0; j < kNumJoints; ++j) {
+      EXPECT_EQ(out.status[j], j == 5 ? JointStatus::kMissing : JointStatus::kMeasured);
+      if (j != 5) {
+        EXPECT_EQ(out.skeleton.joints[j].position, m.joints[j].position);
+      }
     }
   }
+  m.joints.pop_back();
+  EXPECT_THROW(unfiltered(m), std::invalid_argument);
 }
 
 TEST(JointFilter, BadOptionsAreNamed) {
