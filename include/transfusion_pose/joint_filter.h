@@ -29,10 +29,13 @@ struct JointFilterOptions {
   bool enabled = true;
   // m: standard deviation of a joint triangulated from 2 views with no reprojection error; it
   // shrinks with sqrt(2 / views) and grows with (1 + reprojection_error / reprojection_scale).
-  double measurement_noise = 0.15;
+  // Twice the shipped model's (0.017 m per axis, RMS, on the H36M S9 walking sequence): as low an
+  // MPJPE there as the model's own value with process noise 3, and at 5 Hz the gate keeps a
+  // swinging ankle (0.15, set for the 150-mm model of 2026-12-15, doubled the MPJPE; README).
+  double measurement_noise = 0.03;
   double reprojection_scale = 10.0;  // px
   // m^2/s^3: spectral density of the white acceleration of the constant-velocity model.
-  double process_noise = 3.0;
+  double process_noise = 10.0;
   double initial_velocity = 1.5;  // m/s: standard deviation of a new track's (unknown) velocity
   // Squared Mahalanobis distance (3 degrees of freedom) above which a measurement is rejected
   // as an outlier (16.27: chi-square 99.9 %).

@@ -63,7 +63,10 @@ TEST(JointFilter, RampIsFollowedWithoutLag) {
 }
 
 TEST(JointFilter, NoiseIsReducedOnARamp) {
-  JointFilter filter;
+  // A filter told of noise (0.15 m for 2 views) above the walk's 0.04 m smooths it strongly.
+  JointFilterOptions o;
+  o.measurement_noise = 0.15;
+  JointFilter filter(o);
   std::mt19937 rng(3);
   std::normal_distribution<double> noise(0.0, 0.04);
   double raw = 0, filtered = 0, raw_accel = 0, filtered_accel = 0;

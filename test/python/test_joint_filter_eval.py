@@ -69,13 +69,16 @@ def test_filter_poses_smooths_and_predicts(filter_poses, tmp_path):
     src = tmp_path / "raw.json"
     src.write_text(json.dumps({"joint_names": list(JOINTS), "frames": frames}))
     ids = [f["id"] for f in frames]
-    usual = je.aligned(je.run_filter_poses(filter_poses, str(src), str(tmp_path / "u.json"), RATE),
-                       ids)
+    # A filter told of noise (0.15 m for 2 views) above the walk's 0.04 m; the default is the
+    # shipped model's, smaller than this walk's.
+    told = ("--filter-measurement-noise", "0.15")
+    usual = je.aligned(je.run_filter_poses(filter_poses, str(src), str(tmp_path / "u.json"), RATE,
+                                           told), ids)
     for f in (50, 51, 52):  # the left wrist lost for 3 frames
         frames[f]["joints_3d"][13] = None
         frames[f]["num_views"][13] = 0
     src.write_text(json.dumps({"joint_names": list(JOINTS), "frames": frames}))
-    out = je.run_filter_poses(filter_poses, str(src), str(tmp_path / "f.json"), RATE)
+    out = je.run_filter_poses(filter_poses, str(src), str(tmp_path / "f.json"), RATE, told)
     F = je.aligned(out, ids)
     status = np.array([f["status"] for f in out["frames"]])
     assert (status[50:53, 13] == 2).all() and (status[:50] == 1).all()
