@@ -96,8 +96,8 @@ const std::string kUsage =
     "                 of independent poses, evaluate.py); --no-filter: off\n"
     "  --filter-<option> V  a JointFilterOptions value (defaults in joint_filter.h):\n"
     "                 measurement-noise, reprojection-scale, process-noise, initial-velocity,\n"
-    "                 gate, max-rejections, max-prediction, max-time-jump, bone-stiffness,\n"
-    "                 bone-window, bone-min-samples\n"
+    "                 gate, max-rejections, max-prediction, prediction-time-constant,\n"
+    "                 max-time-jump, bone-stiffness, bone-window, bone-min-samples\n"
     "  --rate HZ      frame rate of the sequence for the filter's clock (default 10): frame k\n"
     "                 of the sorted ids is at k / HZ s\n"
     "  --unfiltered-out RAW.json  also write the unfiltered skeletons of the same run\n";
