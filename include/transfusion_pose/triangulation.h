@@ -86,8 +86,8 @@ struct Skeleton3DEstimate {
 // the weighted rule at least min_confidence (the official rule then picks by its own threshold).
 bool jointQualifies(const Joint2D& joint, const TriangulationOptions& options);
 
-// A view's weight in the weighted rule's ray midpoint (and the left/right check's): the squared
-// confidence, the weight the DLT's confidence-weighted rows gave each view's squares.
+// A view's weight in the weighted rule's ray midpoint: the squared confidence, the weight the
+// DLT's confidence-weighted rows gave each view's squares.
 inline double rayWeight(double confidence) { return confidence * confidence; }
 
 // Plain (weighted) DLT on undistorted pixels. Needs >= 2 projections; throws std::invalid_argument.

@@ -69,8 +69,8 @@ def test_filter_poses_smooths_and_predicts(filter_poses, tmp_path):
     src = tmp_path / "raw.json"
     src.write_text(json.dumps({"joint_names": list(JOINTS), "frames": frames}))
     ids = [f["id"] for f in frames]
-    # A filter told of noise (0.15 m for 2 views) above the walk's 0.04 m; the default is the
-    # shipped model's, smaller than this walk's.
+    # A filter told of noise (0.15 m for 2 views) above the walk's 0.04 m; the default, set for
+    # the shipped model's noise, is below this walk's.
     told = ("--filter-measurement-noise", "0.15")
     usual = je.aligned(je.run_filter_poses(filter_poses, str(src), str(tmp_path / "u.json"), RATE,
                                            told), ids)
