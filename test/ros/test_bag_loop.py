@@ -58,7 +58,11 @@ class BagLoop(unittest.TestCase):
     def test_resets_counted(self):
         tri = self.rec.triangulation_diagnostics()
         self.assertGreaterEqual(int(tri.get("resets (time went back)", 0)), LOOPS - 1, f"{tri}")
-        for name, pair in self.rec.pair_diagnostics().items():
+        # The rig's pairs; at a loop's restart on a loaded machine a camera may look silent for
+        # camera_timeout and get a stand-in pair that has not processed anything yet.
+        pairs = {k: p for k, p in self.rec.pair_diagnostics().items() if "stand-in" not in k}
+        self.assertTrue(pairs)
+        for name, pair in pairs.items():
             self.assertGreater(int(pair["processed"]), 0, name)
         # static TF survives the TF buffer clears at every jump
         missing = {k: v for k, v in tri.items() if k.startswith("missing TF") and int(v)}
