@@ -130,9 +130,8 @@ FilteredSkeleton unfiltered(const Skeleton3DEstimate& measured) {
 }
 
 FilteredSkeleton JointFilter::update(double stamp, const Skeleton3DEstimate& measured) {
-  FilteredSkeleton out = unfiltered(measured);
+  FilteredSkeleton out = unfiltered(measured);  // checks the joints; the loop below sets status
   if (!options_.enabled) return out;
-  out.status.assign(kNumJoints, JointStatus::kMissing);
   double dt = 0;
   if (has_stamp_) {
     dt = stamp - last_stamp_;

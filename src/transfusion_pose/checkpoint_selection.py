@@ -70,9 +70,9 @@ METRICS = (("mpjpe", "mpjpe_mm"), ("hidden", "mpjpe_hidden_joints_mm"), ("jdr", 
 FIELDS = (["label", "kind", "step", "split", "decoding", "mean"]
           + [f"{b}_{m}" for b in KINDS for m, _ in METRICS]
           + ["md5", "model", "scored_utc", "subpixel_blur", "triangulation"])
-# Rows scored with another triangulation than evaluate.TRIANGULATION are not compared: the ray
-# midpoint with relative rejection (session 37) is ~1 mm better on the same 2D joints than the DLT
-# with 20-px rejection of the rows before the column.
+# The triangulation column: rows scored with another one than evaluate.TRIANGULATION are not
+# compared (_read_rows): the ray midpoint with relative rejection (session 37) is ~1 mm better on
+# the same 2D joints than the DLT with 20-px rejection of the rows before the column.
 EXTRAS = "extras.csv"
 # An extra benchmark's row: the metrics above, the share of joints > 150 mm, the wrists (the tail
 # the postures were added for, MODEL_CARD.md session 23).
