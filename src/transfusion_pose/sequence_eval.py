@@ -3,7 +3,9 @@
 A sequence dataset (scripts/make_dataset.py --motion walk [--absent FROM TO]) is run through the
 C++ offline_pipeline twice: with the paper's ground-truth root crops (--crop gt) and as a live
 user would, from a cold start with no ROI (--crop feedback, optionally with the person
-localiser). Reported on the frames where the person is present:
+localiser; with the temporal filter at the sequence's rate, as the triangulation nodelet runs by
+default, and the same run's skeletons unfiltered). Reported on the frames where the person is
+present:
   * MPJPE (mm) over the frames both runs triangulated, and the frames each run missed;
   * lock-on delay: frames from the start of each present segment (the cold start, and the
     re-entry after an --absent gap) until the predicted root is within LOCK_RADIUS_M of the true
@@ -100,6 +102,15 @@ def frame_ids(dataset):
     return ids, absent, gt
 
 
+def sequence_rate(gt, default=10.0):
+    """Frame rate (Hz) of a sequence from its ground truth's stamps (median step), for the
+    filter's clock; default where the stamps do not give one."""
+    stamps = [f["stamp"] for f in gt.get("frames", []) if "stamp" in f]
+    steps = np.diff(stamps)
+    steps = steps[steps > 0]
+    return float(1.0 / np.median(steps)) if len(steps) else default
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="evaluate_sequence.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -114,6 +125,10 @@ def build_parser():
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--flip-test", action="store_true",
                    help="offline_pipeline --flip-test in both runs (each pair also mirrored)")
+    p.add_argument("--no-filter", action="store_true",
+                   help="the live run without the temporal filter (by default it runs with it, "
+                        "as the triangulation nodelet's ~filter does, and the same run's "
+                        "unfiltered skeletons are scored too)")
     return p
 
 
@@ -125,11 +140,15 @@ def main(argv=None):
     os.makedirs(args.out, exist_ok=True)
     pipeline = find_binary(args.pipeline, PIPELINE_CANDIDATES, "offline_pipeline")
     ids, absent, gt = frame_ids(args.dataset)
+    rate = sequence_rate(gt)
     runs = {}
     common = ["--flip-test"] if args.flip_test else []
     extra = list(common)
     if args.localiser:
         extra += ["--localiser", args.localiser, "--localiser-every", str(args.localiser_every)]
+    unfiltered_json = os.path.join(args.out, "live_unfiltered.json")
+    if not args.no_filter:
+        extra += ["--filter", "--rate", f"{rate:g}", "--unfiltered-out", unfiltered_json]
     for name, crop, flags in (("gt_crop", "gt", common), ("live", "feedback", extra)):
         out_json = os.path.join(args.out, f"{name}.json")
         summary, wall = run_pipeline(pipeline, args.dataset, args.model, out_json, crop,
@@ -137,10 +156,16 @@ def main(argv=None):
         runs[name] = sequence_metrics(load_pose_file(out_json), gt, ids, absent)
         runs[name]["pipeline"] = summary
         runs[name]["wall_s"] = round(wall, 1)
+    filtered = {}
+    if not args.no_filter:
+        raw = sequence_metrics(load_pose_file(unfiltered_json), gt, ids, absent)
+        filtered = {"mpjpe_live_unfiltered_mm": compare(runs["gt_crop"], raw)["mpjpe_live_mm"],
+                    "live_unfiltered_skeletons_while_absent": raw["skeletons_while_absent"]}
     result = {"dataset": os.path.abspath(args.dataset), "frames": len(ids),
               "absent_frames": len(absent), "localiser": args.localiser or None,
-              "flip_test": args.flip_test,
-              **compare(runs["gt_crop"], runs["live"]),
+              "flip_test": args.flip_test, "live_filter": not args.no_filter,
+              "rate_hz": round(rate, 3),
+              **compare(runs["gt_crop"], runs["live"]), **filtered,
               "live_lock_delays": runs["live"]["lock_delays"],
               "live_missed_frames": runs["live"]["missed_frames"],
               "gt_crop_missed_frames": runs["gt_crop"]["missed_frames"],

@@ -47,3 +47,11 @@ def test_compare_uses_the_frames_both_runs_triangulated():
 def test_a_folder_without_ground_truth_is_named(tmp_path):
     with pytest.raises(SystemExit, match="--dataset .* is not a sequence folder"):
         se.main(["--dataset", str(tmp_path / "nothing"), "--out", str(tmp_path / "out")])
+
+
+def test_sequence_rate_from_the_stamps():
+    gt = {"frames": [{"stamp": 1000.0 + 0.1 * k} for k in range(5)]}
+    assert se.sequence_rate(gt) == pytest.approx(10.0)
+    assert se.sequence_rate({"frames": [{"id": "000000"}]}) == pytest.approx(10.0)
+    assert se.sequence_rate({"frames": [{"stamp": 0.0}, {"stamp": 0.2}]}, default=5) == \
+        pytest.approx(5.0)
