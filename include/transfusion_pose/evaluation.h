@@ -16,6 +16,11 @@ namespace transfusion_pose {
 // 12.8 px for the 256-px network, whatever the crop side.
 double jdrThreshold(int network_image_size);
 
+// The JDR radius of this project's summaries and tables (original pixels): the reference rule at
+// the 128-px input of the models shipped up to session 38, kept for every model, so that models
+// of another input size are scored at the same radius (the rule would widen it with the input).
+inline constexpr double kJdrRadiusPx = 6.4;
+
 struct Evaluation {
   int frames = 0;            // predicted frames with ground truth
   int unmatched_frames = 0;  // predicted frames without ground truth (ignored)

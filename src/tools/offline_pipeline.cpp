@@ -43,7 +43,8 @@ namespace {
 const std::string kUsage =
     std::string(
         "usage: offline_pipeline --rig RIG.yaml --frames DIR --model M.pt --out OUT.json\n"
-        "                        [--gt GT.json] [--crop gt|feedback|full] [--threads N]\n"
+        "                        [--gt GT.json] [--jdr-radius PX] [--crop gt|feedback|full]\n"
+        "                        [--threads N]\n"
         "                        [--[no-]subpixel] [--subpixel-blur S] [--[no-]flip-test]\n"
         "                        [--[no-]left-right-check]\n"
         "                        [--view-rule weighted|official] [--max-bone-ratio R]\n"
@@ -62,8 +63,9 @@ const std::string kUsage =
         "world\n"
         "                 frame, no alignment: overall, per joint, on frames with occluded joints) "
         "and\n"
-        "                 JDR (2D joints within 0.5 * image_size / 10 original pixels of the "
-        "truth)\n"
+        "                 JDR (2D joints within --jdr-radius original pixels of the truth)\n"
+        "  --jdr-radius PX  default 6.4 (kJdrRadiusPx, for every model; the official code's\n"
+        "                 0.5 * input size / 10 is 12.8 for its 256-px input)\n"
         "  --crop MODE    gt: box from the ground-truth root (the paper's protocol; needs --gt; "
         "frames\n"
         "                 without ground truth are skipped, counted in frames_without_gt);\n"
@@ -106,6 +108,7 @@ const tp::Cli kCli{"offline_pipeline", kUsage.c_str()};
 
 struct Args {
   std::string rig, frames, model, out, gt, crop = "feedback";
+  double jdr_radius = tp::kJdrRadiusPx;
   std::string precision = tp::precisionName(tp::Network::Options().precision);
   std::string localiser;
   int localiser_every = 5;  // frames: the nodelet's 0.5 s confirm_period at 10 Hz
@@ -168,6 +171,8 @@ Args parseArgs(int argc, char** argv) {
       args.out = value;
     else if (flag == "--gt")
       args.gt = value;
+    else if (flag == "--jdr-radius")
+      args.jdr_radius = kCli.parseDouble(flag, value);
     else if (flag == "--crop")
       args.crop = value;
     else if (flag == "--subpixel-blur")
@@ -198,6 +203,7 @@ Args parseArgs(int argc, char** argv) {
   if (args.crop != "gt" && args.crop != "feedback" && args.crop != "full")
     kCli.usageError("--crop: expected gt, feedback or full, got '" + args.crop + "'");
   if (args.crop == "gt" && args.gt.empty()) kCli.usageError("--crop gt needs --gt");
+  if (!(args.jdr_radius > 0)) kCli.usageError("--jdr-radius: expected > 0 px");
   if (args.threads < 1) kCli.usageError("--threads: must be >= 1");
   if (args.localiser_every < 0) kCli.usageError("--localiser-every: must be >= 0");
   if (!args.localiser.empty() && args.crop != "feedback")
@@ -434,8 +440,7 @@ int main(int argc, char** argv) {
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     nlohmann::json line;
     if (!args.gt.empty())
-      line = nlohmann::json::parse(
-          tp::toJsonLine(tp::evaluate(out, gt, tp::jdrThreshold(image_size))));
+      line = nlohmann::json::parse(tp::toJsonLine(tp::evaluate(out, gt, args.jdr_radius)));
     line["processed_frames"] = ids.size();
     line["missing_images"] = missing_images;
     line["unreadable_images"] = unreadable_images;

@@ -110,7 +110,7 @@ int main(int argc, char** argv) {
                            {"implausible_bones", implausible}};
     if (!gt.empty()) {
       // The 2D joints are the input's, so only the 3D scores are this tool's.
-      const tp::Evaluation e = tp::evaluate(file, tp::readPoseFile(gt), tp::jdrThreshold(256));
+      const tp::Evaluation e = tp::evaluate(file, tp::readPoseFile(gt), tp::kJdrRadiusPx);
       nlohmann::json per_joint;
       for (int j = 0; j < tp::kNumJoints; ++j)
         per_joint[tp::jointNames()[j]] = number(e.mpjpe_per_joint_mm[j]);

@@ -20,7 +20,7 @@ For each (model, part) the real inference path runs (`offline_pipeline --crop gt
 and the pooled pose files are scored here against gt.json, with the definitions of the
 pipeline's own summary (src/core/evaluation.cpp; test_evaluate_parity.py): MPJPE in mm in the world frame without
 alignment (per frame mean over joints, then over frames), per joint, on frames where some joint
-is occluded in some view, the 2-D JDR (official radius 0.5 x image_size/10 original px), and the
+is occluded in some view, the 2-D JDR (within JDR_RADIUS_PX original px, for every model), and the
 left/right collapse rate (a left and right joint triangulated onto the same limb).
 Writes OUT/results.json, OUT/results.md and per-joint plots; prints the markdown table.
 """
@@ -191,6 +191,12 @@ def lr_collapse_counts(pred, true, min_true_dist=0.0):
 def jdr_threshold(image_size):
     """Official JDR radius in original pixels: 0.5 * image_size / 10."""
     return 0.5 * image_size / 10.0
+
+
+# The JDR radius of the summaries and tables (kJdrRadiusPx in evaluation.h): the official rule
+# at the 128-px input of the models shipped up to session 38, kept for every model so that models
+# of another input size are scored at the same radius (the rule would widen it with the input).
+JDR_RADIUS_PX = 6.4
 
 
 def evaluate_poses(pred, gt, jdr_radius_px):
@@ -592,9 +598,10 @@ def build_parser():
     p.add_argument("--view-rule", choices=("weighted", "official"), default="weighted",
                    help="offline_pipeline --view-rule: which views triangulate a joint "
                         "(the h36m protocol: official, as the paper's test)")
-    p.add_argument("--jdr-radius", type=float, default=None, metavar="PX",
-                   help="JDR radius in original pixels (default: the official 0.5 x input size / 10, "
-                        "6.4 px for the 128-px model; the paper's 256-px input gives 12.8)")
+    p.add_argument("--jdr-radius", type=float, default=JDR_RADIUS_PX, metavar="PX",
+                   help="JDR radius in original pixels, the same for every model (default "
+                        "%(default)s; the official 0.5 x input size / 10 gives 12.8 for the "
+                        "paper's 256-px input)")
     p.add_argument("--no-left-right-check", dest="left_right_check", action="store_false",
                    help="triangulate each view's left/right labels as the network gave them (by "
                         "default they are checked against the other views, as the nodelets do)")
@@ -655,7 +662,7 @@ def main(argv=None):
     jobs = [(b, l, m) for b in benches for l, m in zip(labels, args.models)]
     model_meta = {m: model_image_size(m) for m in args.models}
     for bench, label, model in tqdm(jobs, desc="evaluate"):
-        size, meta = model_meta[model]
+        _, meta = model_meta[model]
         preds, gts, summaries, wall = [], [], [], 0.0
         for k, part in enumerate(benches[bench]):
             out_json = os.path.join(args.out, f"{bench}__{label}__part{k}.json")
@@ -665,7 +672,7 @@ def main(argv=None):
             preds.append(load_pose_file(out_json))
             gts.append(load_pose_file(os.path.join(part, "gt.json")))
         names = [f"part{k}" for k in range(len(preds))]
-        radius = args.jdr_radius if args.jdr_radius is not None else jdr_threshold(size)
+        radius = args.jdr_radius
         metrics = evaluate_poses(pooled(preds, names), pooled(gts, names), radius)
         metrics.update({"model": os.path.abspath(model), "pipeline_summaries": summaries,
                         "worlds": [world_means(p, g, radius) for p, g in zip(preds, gts)],

@@ -9,8 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from transfusion_pose.evaluate import (REPO, evaluate_poses, jdr_threshold, load_pose_file,
-                                       model_image_size)
+from transfusion_pose.evaluate import JDR_RADIUS_PX, REPO, evaluate_poses, load_pose_file
 from transfusion_pose.rig import load_rig, rig_from_models
 from transfusion_pose.skeleton import JOINTS
 from transfusion_pose.synth.dataset import DatasetWriter
@@ -49,9 +48,8 @@ def test_python_metrics_equal_the_cpp_summary(data, tmp_path, crop):
                           "--threads", "1"], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout.strip().splitlines()[-1])
-    # the JDR radius follows the model's input size (the official rule), as in the C++ summary
-    radius = jdr_threshold(model_image_size(MODEL)[0])
-    mine = evaluate_poses(load_pose_file(out), load_pose_file(gt), radius)
+    # one JDR radius for every model in both (kJdrRadiusPx): jdr_threshold_px is compared below
+    mine = evaluate_poses(load_pose_file(out), load_pose_file(gt), JDR_RADIUS_PX)
     assert mine["occluded_frames"] > 0  # the occluders hide joints: jdr_visible differs from jdr
     for key in COUNTS:
         assert mine[key] == summary[key], key

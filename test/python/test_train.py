@@ -356,7 +356,8 @@ def test_sample_cache_round_trip(tmp_path):
 # ------------------------------------------------------------------------------- evaluation
 
 def test_evaluate_poses_hand_made():
-    from transfusion_pose.evaluate import evaluate_poses, jdr_threshold, markdown_table, world_means
+    from transfusion_pose.evaluate import (JDR_RADIUS_PX, evaluate_poses, jdr_threshold,
+                                           markdown_table, world_means)
     J = 17
     gt3 = np.zeros((J, 3))
     gt = {"joint_names": None, "frames": [
@@ -376,6 +377,8 @@ def test_evaluate_poses_hand_made():
         {"id": 7, "joints_3d": p0.tolist()}]}
     m = evaluate_poses(pred, gt, jdr_threshold(128))
     assert jdr_threshold(256) == pytest.approx(12.8)
+    # the tables' radius: the official rule at 128 px, kept for models of every input size
+    assert JDR_RADIUS_PX == pytest.approx(jdr_threshold(128))
     assert m["frames"] == 2 and m["unmatched_frames"] == 1 and m["missing_joints"] == 1
     assert m["mpjpe_mm"] == pytest.approx(20.0)
     assert m["mpjpe_occluded_mm"] == pytest.approx(30.0) and m["occluded_frames"] == 1
