@@ -96,6 +96,20 @@ def initialise(model, args):
 VARIANT_KEYS = ("fusion", "gpe")
 
 
+def saved_image_size(path):
+    """The crop size a model was trained at: an exported archive's metadata, else a checkpoint's
+    config; None when the file says nothing (or is missing)."""
+    from transfusion_pose.export import read_metadata
+    meta = read_metadata(path)
+    if meta is not None:
+        return int(meta["image_size"])
+    if not os.path.isfile(path):
+        return None
+    obj = torch.load(path, map_location="cpu")
+    size = obj.get("config", {}).get("image_size") if isinstance(obj, dict) else None
+    return None if size is None else int(size)
+
+
 def init_state(path, config):
     """Weights to start a run from: an exported TorchScript model (models/transfusion_pose.pt)
     or a training checkpoint / best.pt. The architecture must match; dropout, the variant

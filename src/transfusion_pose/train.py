@@ -71,7 +71,8 @@ def build_parser():
                    help="time N steps of the old recipe (fp32, batch 4, all dropouts 0.1, "
                         "ConvTranspose) and N of this one (its data path included), print one "
                         "JSON line, exit")
-    p.add_argument("--image-size", type=int, default=128, help="crop size (official 256)")
+    p.add_argument("--image-size", type=int, default=None,
+                   help="crop size (official 256; default: the --init-from model's, else 128)")
     p.add_argument("--lr", type=float, default=None,
                    help="base learning rate (default 1e-3); with --resume it replaces the "
                         "checkpoint's (a warm restart), without it the checkpoint's is kept")
@@ -212,6 +213,8 @@ def check_args(args):
 def main(argv=None):
     args, protocol = datasets.parse_with_protocol(build_parser(), argv)
     check_args(args)
+    if args.image_size is None:  # a fine-tune keeps the size its model was trained at
+        args.image_size = (args.init_from and checkpoints.saved_image_size(args.init_from)) or 128
     variant = VARIANTS[args.variant]
     args.gpe_frame = variant["gpe_frame"]
     args.channels = len(UNION_JOINTS)

@@ -530,6 +530,9 @@ def test_init_from_an_export_and_a_checkpoint(tmp_path):
                                                      layers=1, ffn=64))
     with pytest.raises(ValueError, match="does not exist"):
         checkpoints.init_state(str(tmp_path / "nope.pt"), cfg)
+    assert checkpoints.saved_image_size(path) == 32
+    assert checkpoints.saved_image_size(str(tmp_path / "c.pt")) == 32
+    assert checkpoints.saved_image_size(str(tmp_path / "nope.pt")) is None
     # a larger crop: the same weights, and the model runs at the new size
     bigger = TransFusionConfig(**{**cfg.to_dict(), "image_size": 2 * cfg.image_size})
     state = checkpoints.init_state(path, bigger)
@@ -571,14 +574,15 @@ def test_tiny_bf16_run_with_ema_reuse_and_init(tmp_path, monkeypatch):
     assert train_mod.main(TINY + ["--out", first, "--steps", "1", "--val-every", "0",
                                   "--cache-dir", str(tmp_path)]) == 0
     out = str(tmp_path / "run")
-    assert train_mod.main(TINY + ["--out", out, "--steps", "2", "--val-every", "2",
+    assert TINY[:2] == ["--image-size", "32"]  # left out: the --init-from model's size is taken
+    assert train_mod.main(TINY[2:] + ["--out", out, "--steps", "2", "--val-every", "2",
                                   "--precision", "bf16", "--ema", "0.5", "--reuse", "2",
                                   "--init-from", os.path.join(first, "model_latest.pt"),
                                   "--cache-dir", str(tmp_path)]) == 0
     rows = list(csv.DictReader(open(os.path.join(out, "train.csv"))))
     assert [int(r["step"]) for r in rows] == [1, 2] and all(np.isfinite(float(r["loss"])) for r in rows)
     ck = checkpoints.load_checkpoint(checkpoints.checkpoint_paths(os.path.join(out, "checkpoints"))[-1])
-    assert "ema" in ck and ck["args"]["precision"] == "bf16"
+    assert "ema" in ck and ck["args"]["precision"] == "bf16" and ck["args"]["image_size"] == 32
     assert all(v.dtype != torch.bfloat16 for v in ck["model"].values())  # fp32 master weights
     from transfusion_pose.export import load_exported
     assert load_exported(os.path.join(out, "model_latest.pt"))[1]["provenance"]["step"] == 2
