@@ -302,7 +302,7 @@ def test_evaluate_on_h36m_and_offline_through_the_pipeline(h36m_root, offline_ro
         # h36m: the protocol's S9 + S11 test groups, every 64th: 1 frame here
         assert m["frames"] == (1 if dataset == "h36m" else FRAMES)
         assert np.isfinite(m["mpjpe_mm"]) and 0.0 <= m["jdr"] <= 1.0
-        assert m["jdr_threshold_px"] == pytest.approx(0.5 * SIZE / 10)
+        assert m["jdr_threshold_px"] == pytest.approx(evaluate.JDR_RADIUS_PX)  # any model size
         assert m["view_rule"] == ("official" if dataset == "h36m" else "weighted")  # the protocol's
         summary = m["pipeline_summaries"][0]  # the C++ summary of the same files
         assert m["mpjpe_mm"] == pytest.approx(summary["mpjpe_mm"], rel=1e-9)
