@@ -3,7 +3,7 @@
 # TRANSFUSION_POSE_TEST_DATA to it):
 #   rig.yaml      the H36M S9 rig scaled to 320 px wide (fast to render, same geometry)
 #   main.bag      30 frames at 5 Hz with true person ROIs (full graph, MPJPE, loop tests)
-#   dropout.bag   30 frames at 5 Hz, cam2's topics missing for frames 10..19
+#   dropout.bag   40 frames at 5 Hz, cam2's topics missing for frames 10..24
 #   fast.bag      120 frames at 30 Hz (overload tests: enough skeletons at 2.5x on a slow machine)
 #   model.pt      models/transfusion_pose.pt when it exists, else a seeded random 128 px export
 #   model.json    {"random": true|false, "source": ...}
@@ -64,7 +64,7 @@ bag() {
   mv "$OUT/$name.tmp" "$OUT/$name"
 }
 bag main.bag --frames 30 --rate 5 --seed 1 --roi
-bag dropout.bag --frames 30 --rate 5 --seed 2 --drop-camera cam2 --drop-from 10 --drop-to 19
+bag dropout.bag --frames 40 --rate 5 --seed 2 --drop-camera cam2 --drop-from 10 --drop-to 24
 bag fast.bag --frames 120 --rate 30 --seed 3
 
 if [ -f "$SHIPPED" ]; then

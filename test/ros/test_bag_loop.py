@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""rostest: main.bag played with loop (stamps and the sim clock jump back every 2 s). The graph
+"""rostest: main.bag played with loop (stamps and the sim clock jump back every 6 s). The graph
 resets instead of wedging: skeletons keep coming after every jump, and the triangulation
 diagnostics count the resets."""
 import os

@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""rostest: cam2's topics stop for frames 10..19 of dropout.bag. Skeletons keep coming from the
+"""rostest: cam2's topics stop for frames 10..24 of dropout.bag. Skeletons keep coming from the
 other pair during the gap without stalling; once cam2 is silent for the pair nodelet's
 camera_timeout, its partner cam4 runs with a stand-in partner and keeps its view (3-view
 skeletons); cam2's keypoints and skeletons at its stamps come back after it."""
@@ -15,7 +15,7 @@ from graph_recorder import GraphRecorder  # noqa: E402
 
 START_NS = 1000 * 10**9
 RATE = 5.0
-DROP = ("cam2", 10, 19)
+DROP = ("cam2", 10, 24)
 
 
 def frame_of(stamp_ns):
@@ -51,8 +51,9 @@ class CameraDropout(unittest.TestCase):
             self.assertTrue(set(during) <= set(kp), f"{name}: {kp}")
 
     def test_the_silent_cameras_partner_keeps_its_view(self):
-        # camera_timeout 1 s = 5 frames, then the stand-in subscribes and synchronises (measured:
-        # its first sets at frames 17-18); the bag gives it frames up to 19.
+        # camera_timeout 1 s = 5 frames, then the stand-in subscribes and synchronises (measured
+        # with the 128-px model: its first sets at frames 17-18); the bag gives it frames up to 24,
+        # since a slower model (the 192-px one takes every other instant on 2 cores) gets fewer.
         late = set(range(self.first + 6, self.last + 1))
         kp4 = set(self.frames(self.rec.keypoints["cam4"]))
         self.assertGreaterEqual(len(late & kp4), 1, f"cam4 keypoints at frames {sorted(kp4)}")
