@@ -15,7 +15,8 @@ export PATH="/usr/bin:/bin:/usr/sbin:/sbin:$PATH"
 REPO="$(cd "$(dirname "$0")/../.." && pwd)"
 BUILD="$(cd "${1:-$REPO/build}" && pwd)"
 DATA="${TRANSFUSION_POSE_TEST_DATA:-$BUILD/test_data}"
-RATE=5           # Hz, main.bag's rate; both pairs keep up on 2 cores
+RATE=2.5         # Hz: both pair hosts keep up on 2 cores with the 192-px model (at main.bag's 5 Hz only
+                 # the 128-px one did; with the 192-px one 18 of 52 skeletons had all 4 views)
 SKIP=77
 log() { echo "multi_host_netns: $*"; }
 skip() {
